@@ -1,0 +1,37 @@
+"""The console scripts exist and list their subcommands."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from companion import __version__
+
+
+@pytest.mark.parametrize(
+    ("script", "subcommands"),
+    [
+        ("companion", ["run", "replay", "tune", "check-config"]),
+        ("sitl-replay", ["simulate", "send", "evaluate", "gpws", "demo"]),
+    ],
+)
+def test_help_lists_every_subcommand(script: str, subcommands: list[str]) -> None:
+    out = subprocess.run([script, "--help"], capture_output=True, text=True, check=True).stdout
+    for name in subcommands:
+        assert name in out, f"{script} --help does not list {name}"
+
+
+@pytest.mark.parametrize("script", ["companion", "sitl-replay"])
+def test_version_is_the_package_version(script: str) -> None:
+    out = subprocess.run([script, "--version"], capture_output=True, text=True, check=True).stdout
+    assert __version__ in out
+
+
+def test_unknown_subcommand_is_a_usage_error_without_traceback() -> None:
+    proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "fly"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "invalid choice" in proc.stderr
