@@ -1,0 +1,96 @@
+"""Reactive GPWS envelopes: mode 1 (excessive descent rate) and mode 2 (excessive
+terrain closure rate) against height above terrain.
+
+Source: Honeywell MK VIII EGPWS product specification 965-1176-601 Rev D,
+sections 6.2.1 (Mode 1, turbofan curves) and 6.2.2.1 (Mode 2A), whose static
+envelopes are straight lines in (altitude rate ft/min, radio altitude ft):
+
+Mode 1, with D the descent rate (ft/min, positive down), h the height above terrain:
+  - outer curve, "SINKRATE" (caution):      h = -572 ft + 0.6035 min * D
+  - inner curve, "PULL UP" (warning):       h = min(-1620 ft + 1.1133 min * D,
+                                                     -400 ft + 0.4 min * D)
+    (the two lines cross at 1710 ft/min, 284 ft; the upper one reaches 2450 ft at
+    7125 ft/min)
+  - active for 10 ft <= h <= 2450 ft; inside means h below the curve.
+Mode 2A, with C the terrain closure rate (ft/min, positive when h decreases):
+  - inside when 50 ft <= h <= min(-1579 ft + 0.7895 min * C, 522 ft + 0.1968 min * C,
+    H_top), H_top = 1650 ft at <= 220 kt rising linearly to 2450 ft at >= 310 kt
+    (the lines cross at 3545 ft/min, 1220 ft; 1650 ft is reached at 5733 ft/min).
+  - on entry "TERRAIN TERRAIN" (caution); "PULL UP" (warning) when the penetration
+    lasts (the specification: about a second beyond two "terrain" messages; here the
+    caller's ``mode2_pull_up_after_s``).
+
+In SI the slopes are times (1 ft / (1 ft/min) = 60 s): 0.6035 min = 36.21 s and so on.
+``scale`` scales every height and speed of the envelope and keeps the slopes: the same
+times to impact, for a vehicle ``scale`` times the size and speed of the airliner the
+envelopes were drawn for (scale 1: the published curves; a small UAV may use 0.2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+FT_M = 0.3048
+KT_MPS = 1852.0 / 3600.0
+MIN_S = 60.0
+
+# Mode 1 (965-1176-601 Rev D, 6.2.1, turbofan)
+M1_OUTER_H0_M = -572.0 * FT_M
+M1_OUTER_SLOPE_S = 0.6035 * MIN_S
+M1_INNER_LOW_H0_M = -1620.0 * FT_M
+M1_INNER_LOW_SLOPE_S = 1.1133 * MIN_S
+M1_INNER_UP_H0_M = -400.0 * FT_M
+M1_INNER_UP_SLOPE_S = 0.4 * MIN_S
+M1_MIN_H_M = 10.0 * FT_M
+M1_MAX_H_M = 2450.0 * FT_M
+
+# Mode 2A (965-1176-601 Rev D, 6.2.2.1)
+M2_LOW_H0_M = -1579.0 * FT_M
+M2_LOW_SLOPE_S = 0.7895 * MIN_S
+M2_UP_H0_M = 522.0 * FT_M
+M2_UP_SLOPE_S = 0.1968 * MIN_S
+M2_MIN_H_M = 50.0 * FT_M
+M2_TOP_LOW_H_M = 1650.0 * FT_M
+M2_TOP_HIGH_H_M = 2450.0 * FT_M
+M2_TOP_LOW_SPEED_MPS = 220.0 * KT_MPS
+M2_TOP_HIGH_SPEED_MPS = 310.0 * KT_MPS
+
+
+def mode1_level(height_agl_m: np.ndarray, descent_rate_mps: np.ndarray,
+                scale: float = 1.0) -> np.ndarray:
+    """Mode 1 level per point: 0 none, 1 caution (sink rate), 2 warning (pull up).
+
+    ``descent_rate_mps`` is positive down (NED v_d). Non-finite inputs give 0.
+    """
+    h = np.asarray(height_agl_m, dtype=np.float64)
+    d = np.asarray(descent_rate_mps, dtype=np.float64)
+    band = (h >= scale * M1_MIN_H_M) & (h <= scale * M1_MAX_H_M)
+    outer = scale * M1_OUTER_H0_M + M1_OUTER_SLOPE_S * d
+    inner = np.minimum(scale * M1_INNER_LOW_H0_M + M1_INNER_LOW_SLOPE_S * d,
+                       scale * M1_INNER_UP_H0_M + M1_INNER_UP_SLOPE_S * d)
+    with np.errstate(invalid="ignore"):
+        level = np.where(band & (h < inner), 2, np.where(band & (h < outer), 1, 0))
+    return level.astype(np.int8)
+
+
+def mode2_top_m(speed_mps: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """Upper height limit of the mode 2A envelope (m) for a speed (m/s)."""
+    v = np.asarray(speed_mps, dtype=np.float64)
+    return scale * np.interp(v / scale, [M2_TOP_LOW_SPEED_MPS, M2_TOP_HIGH_SPEED_MPS],
+                             [M2_TOP_LOW_H_M, M2_TOP_HIGH_H_M])
+
+
+def mode2_inside(height_agl_m: np.ndarray, closure_rate_mps: np.ndarray,
+                 speed_mps: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """True where (h, closure rate) is inside the mode 2A envelope.
+
+    ``closure_rate_mps`` is the rate at which the height above terrain decreases
+    (descent rate plus the rise of the terrain under the track).
+    """
+    h = np.asarray(height_agl_m, dtype=np.float64)
+    c = np.asarray(closure_rate_mps, dtype=np.float64)
+    ceiling = np.minimum(np.minimum(scale * M2_LOW_H0_M + M2_LOW_SLOPE_S * c,
+                                    scale * M2_UP_H0_M + M2_UP_SLOPE_S * c),
+                         mode2_top_m(speed_mps, scale))
+    with np.errstate(invalid="ignore"):
+        return (h >= scale * M2_MIN_H_M) & (h <= ceiling)
