@@ -14,13 +14,13 @@ FT_M = 0.3048  # 1 ft in metres: the paper's feet enter only through this
 
 @dataclass(frozen=True, slots=True)
 class SmootherParams:
-    """Signal smoother and derivative estimator (paper Sec. II)."""
+    """Signal smoother and derivative estimator (paper Sec. II); q values from `companion tune`."""
 
     imu_rate_hz: float = 200.0
     accel_noise_mps2: float = 0.0981  # sigma_v, 0.01 g
     gyro_noise_radps: float = 0.001745  # sigma_v, 0.1 deg/s
-    accel_q: float = 2000.0  # spectral density of the 3rd derivative, (m/s^2)^2/s^5
-    gyro_q: float = 50000.0  # spectral density of the 4th derivative, (rad/s)^2/s^7
+    accel_q: float = 201200.0  # spectral density of the 3rd derivative, (m/s^2)^2/s^5
+    gyro_q: float = 184500.0  # spectral density of the 4th derivative, (rad/s)^2/s^7
     lag_samples: int | None = None  # None: the paper's rule on the gyro filter
     accel_order: int = 2  # m for the accelerometers
     gyro_order: int = 3  # m for the gyros

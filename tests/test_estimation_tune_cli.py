@@ -1,0 +1,115 @@
+"""`companion tune` as a subprocess: prints the tuned values, writes them in place."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from companion.estimation import tune_process_noise
+from companion.estimation.tuning import GYRO_T_CAR_S, GYRO_Y_MAX_RADPS
+from companion.params import SmootherParams
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config" / "companion.yaml"
+FAST = ["--periods", "8"]
+
+
+def _tune(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "companion.service.cli", "tune", *argv],
+                          capture_output=True, text=True, timeout=120)
+
+
+def _printed_q(out: str) -> dict[str, float]:
+    found = dict(re.findall(r"^  (accel_q|gyro_q): (\S+)$", out, flags=re.M))
+    return {k: float(v) for k, v in found.items()}
+
+
+@pytest.mark.slow
+def test_tune_prints_q_lag_and_delay_for_both_sensors() -> None:
+    proc = _tune(*FAST, "--seed", "3")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert re.search(r"^accel .*m = 2", out, flags=re.M)
+    assert re.search(r"^gyro .*m = 3", out, flags=re.M)
+    lags = [int(v) for v in re.findall(r"lag L = (\d+)", out)]
+    delays = [float(v) for v in re.findall(r"delay = ([\d.]+) ms", out)]
+    assert len(lags) == 2 and delays == pytest.approx([5.0 * L for L in lags])
+    # The printed gyro q is the library's, to the 4 digits written.
+    ref = tune_process_noise(SmootherParams().gyro_noise_radps, GYRO_Y_MAX_RADPS, GYRO_T_CAR_S,
+                             3, 0.005, np.random.default_rng(3), n_periods=8)
+    q = _printed_q(out)
+    assert q["gyro_q"] == pytest.approx(ref.q, rel=1e-3)
+    assert f"common lag (the gyro rule): L = {ref.lag} samples" in out
+
+
+@pytest.mark.slow
+def test_write_changes_only_the_two_q_lines_and_keeps_comments(tmp_path: Path) -> None:
+    target = tmp_path / "companion.yaml"
+    shutil.copy(CONFIG, target)
+    before = target.read_text().splitlines()
+    proc = _tune(*FAST, "--write", str(target))
+    assert proc.returncode == 0, proc.stderr
+    after = target.read_text().splitlines()
+    assert len(after) == len(before)
+    changed = [i for i, (a, b) in enumerate(zip(before, after, strict=True)) if a != b]
+    q = _printed_q(proc.stdout)
+    assert [after[i].strip() for i in changed] == [f"accel_q: {q['accel_q']!r}",
+                                                    f"gyro_q: {q['gyro_q']!r}"]
+    data = yaml.safe_load(target.read_text())
+    assert data["smoother"]["accel_q"] == q["accel_q"]
+    assert data["smoother"]["gyro_q"] == q["gyro_q"]
+    # Writing the same values again is a no-op.
+    again = _tune(*FAST, "--write", str(target))
+    assert again.returncode == 0 and "already up to date" in again.stdout
+    assert target.read_text().splitlines() == after
+
+
+@pytest.mark.slow
+def test_noise_levels_come_from_the_config_file(tmp_path: Path) -> None:
+    cfg = tmp_path / "noisy.yaml"
+    cfg.write_text("schema_version: 1\nsmoother:\n  accel_noise_mps2: 0.5\n"
+                   "  gyro_noise_radps: 0.01\n  lag_samples: 7\n")
+    proc = _tune(*FAST, "--config", str(cfg))
+    assert proc.returncode == 0, proc.stderr
+    assert "sigma_v = 0.5 m/s^2" in proc.stdout
+    assert "sigma_v = 0.01 rad/s" in proc.stdout
+    assert "common lag (smoother.lag_samples): L = 7 samples, delay 35 ms" in proc.stdout
+    flag = _tune(*FAST, "--config", str(cfg), "--gyro-noise-radps", "0.002")
+    assert "sigma_v = 0.002 rad/s" in flag.stdout  # a flag beats the file
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--accel-noise-mps2", "-1"], "--accel-noise-mps2: must be a finite number > 0"),
+        (["--gyro-t-car-s", "nan"], "--gyro-t-car-s: must be a finite number > 0"),
+        (["--config", "/nonexistent/c.yaml"], "cannot read"),
+        (["--periods", "1"], "--periods: must be within"),
+        (["--rate-hz", "abc"], "invalid float value"),
+    ],
+)
+def test_bad_input_is_exit_2_without_traceback(argv: list[str], message: str) -> None:
+    proc = _tune(*FAST, *argv)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert message in proc.stderr
+
+
+@pytest.mark.slow
+def test_write_refuses_a_file_without_the_keys_and_leaves_it_alone(tmp_path: Path) -> None:
+    target = tmp_path / "partial.yaml"
+    text = "# mine\nschema_version: 1\nsmoother:\n  accel_q: 5.0  # keep\n"
+    target.write_text(text)
+    proc = _tune(*FAST, "--write", str(target))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "smoother.gyro_q: missing" in proc.stderr
+    assert target.read_text() == text
