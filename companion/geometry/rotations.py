@@ -1,0 +1,152 @@
+"""Rotations between the local NED frame and the body FRD frame.
+
+Conventions (DESIGN §2): NED x north, y east, z down; body x forward, y right, z down.
+Attitude is the 3-2-1 Euler sequence (yaw psi about z, then pitch theta about the new
+y, then roll phi about the new x) that takes NED onto body, as MAVLink ATTITUDE reports
+it. ``R_ned_from_body`` is the paper's L_IB: ``v_ned = R_ned_from_body @ v_body``;
+its transpose is L_BI.
+
+Every function takes one sample (``(3,)``) or many (``(N, 3)``, time first) and
+returns the matching shape (``(3, 3)`` or ``(N, 3, 3)``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle (or array of angles) into [-pi, pi)."""
+    return (angle_rad + math.pi) % TWO_PI - math.pi
+
+
+def R_ned_from_body(euler_rad: np.ndarray) -> np.ndarray:
+    """L_IB from 3-2-1 Euler angles (roll, pitch, yaw) in rad: R = Rz(yaw) Ry(pitch) Rx(roll).
+
+    ``euler_rad`` is ``(3,)`` or ``(N, 3)``; the result is ``(3, 3)`` or ``(N, 3, 3)``.
+    """
+    e = np.asarray(euler_rad, dtype=np.float64)
+    if e.shape[-1] != 3:
+        raise ValueError(f"euler_rad: expected shape (3,) or (N, 3), got {e.shape}")
+    sr, cr = np.sin(e[..., 0]), np.cos(e[..., 0])
+    sp, cp = np.sin(e[..., 1]), np.cos(e[..., 1])
+    sy, cy = np.sin(e[..., 2]), np.cos(e[..., 2])
+    R = np.empty((*e.shape[:-1], 3, 3))
+    R[..., 0, 0] = cp * cy
+    R[..., 0, 1] = sr * sp * cy - cr * sy
+    R[..., 0, 2] = cr * sp * cy + sr * sy
+    R[..., 1, 0] = cp * sy
+    R[..., 1, 1] = sr * sp * sy + cr * cy
+    R[..., 1, 2] = cr * sp * sy - sr * cy
+    R[..., 2, 0] = -sp
+    R[..., 2, 1] = sr * cp
+    R[..., 2, 2] = cr * cp
+    return R
+
+
+def R_ned_from_body_floats(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+    """L_IB of one attitude as 9 floats, row major: the per-sample form of ``R_ned_from_body``."""
+    sr, cr = math.sin(roll), math.cos(roll)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    return (cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy,
+            cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy,
+            -sp, sr * cp, cr * cp)
+
+
+def R_ned_from_body_quat(q_wxyz: np.ndarray) -> np.ndarray:
+    """L_IB from the attitude quaternion (w, x, y, z), MAVLink ATTITUDE_QUATERNION order.
+
+    The quaternion rotates body vectors into NED (1, 0, 0, 0 is the null rotation).
+    It is normalised first, so a slightly non-unit quaternion still gives a rotation.
+    ``q_wxyz`` is ``(4,)`` or ``(N, 4)``.
+    """
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    if q.shape[-1] != 4:
+        raise ValueError(f"q_wxyz: expected shape (4,) or (N, 4), got {q.shape}")
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty((*q.shape[:-1], 3, 3))
+    R[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[..., 0, 1] = 2.0 * (x * y - w * z)
+    R[..., 0, 2] = 2.0 * (x * z + w * y)
+    R[..., 1, 0] = 2.0 * (x * y + w * z)
+    R[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[..., 1, 2] = 2.0 * (y * z - w * x)
+    R[..., 2, 0] = 2.0 * (x * z - w * y)
+    R[..., 2, 1] = 2.0 * (y * z + w * x)
+    R[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return R
+
+
+def euler_from_R_ned_from_body(R: np.ndarray) -> np.ndarray:
+    """3-2-1 Euler angles (roll, pitch, yaw) in rad of L_IB; yaw and roll in [-pi, pi].
+
+    At pitch = ±90 deg roll and yaw are not separable; the split is then arbitrary.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def quat_from_euler(euler_rad: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) of 3-2-1 Euler angles, the inverse of ``R_ned_from_body_quat``."""
+    e = np.asarray(euler_rad, dtype=np.float64)
+    hr, hp, hy = 0.5 * e[..., 0], 0.5 * e[..., 1], 0.5 * e[..., 2]
+    cr, sr = np.cos(hr), np.sin(hr)
+    cp, sp = np.cos(hp), np.sin(hp)
+    cy, sy = np.cos(hy), np.sin(hy)
+    return np.stack([cr * cp * cy + sr * sp * sy,
+                     sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy], axis=-1)
+
+
+def euler_rates_from_body_rates(euler_rad: np.ndarray, omega_body_radps: np.ndarray
+                                ) -> np.ndarray:
+    """3-2-1 Euler angle rates (roll, pitch, yaw rates) from body rates (p, q, r), rad/s.
+
+    phi' = p + (q sin phi + r cos phi) tan theta; theta' = q cos phi - r sin phi;
+    psi' = (q sin phi + r cos phi) / cos theta. Singular at pitch = ±90 deg.
+    """
+    e = np.asarray(euler_rad, dtype=np.float64)
+    w = np.asarray(omega_body_radps, dtype=np.float64)
+    sr, cr = np.sin(e[..., 0]), np.cos(e[..., 0])
+    cp, tp = np.cos(e[..., 1]), np.tan(e[..., 1])
+    p, q, r = w[..., 0], w[..., 1], w[..., 2]
+    qr = q * sr + r * cr
+    return np.stack([p + qr * tp, q * cr - r * sr, qr / cp], axis=-1)
+
+
+def turn_rate_radps(roll: float, pitch: float, q_radps: float, r_radps: float) -> float:
+    """Heading (yaw) rate psi' = (q sin phi + r cos phi) / cos theta of one sample, rad/s.
+
+    The turn rate of circular flight-path continuation (tunnel-in-the-sky predictors).
+    Returns 0 when |cos theta| < 1e-6 (vertical attitude, heading undefined).
+    """
+    cp = math.cos(pitch)
+    if abs(cp) < 1e-6:
+        return 0.0
+    return (q_radps * math.sin(roll) + r_radps * math.cos(roll)) / cp
+
+
+def interpolate_euler(e0: np.ndarray, e1: np.ndarray, frac: float) -> np.ndarray:
+    """Euler angles a fraction ``frac`` of the way from ``e0`` to ``e1``.
+
+    Roll and yaw differences are taken the short way round, so an attitude that
+    crosses the ±pi wrap interpolates through pi, not through 0; the result is
+    wrapped back into [-pi, pi). Valid for small steps (samples at tens of Hz).
+    """
+    d = np.asarray(e1, dtype=np.float64) - np.asarray(e0, dtype=np.float64)
+    d[0] = (d[0] + math.pi) % TWO_PI - math.pi
+    d[2] = (d[2] + math.pi) % TWO_PI - math.pi
+    out = e0 + frac * d
+    out[0] = (out[0] + math.pi) % TWO_PI - math.pi
+    out[2] = (out[2] + math.pi) % TWO_PI - math.pi
+    return out

@@ -1,0 +1,596 @@
+"""One step of the numeric core: samples in, predictions out (DESIGN §1).
+
+``Pipeline`` owns the IMU smoother (``companion.estimation.SensorSmoother``) and ring
+buffers of attitude and position samples. Each IMU sample goes through the smoother;
+the smoothed state refers to t0 = (time of the IMU sample L samples back), and each
+time the IMU clock crosses an output tick (every 1/output_rate_hz of IMU time) the
+state at t0 is turned into a ``Prediction``:
+
+  attitude and position at t0 (interpolated; yaw and roll across ±pi the short way)
+  -> a_G, d(a_G)/dt, A_G (Eqs. 9-11) -> NED -> Frenet frame, k1, k2, dk1/ds (Eqs. 1-2)
+  -> helix (Eq. 5), series (Eq. 6), blend K_W -> Eq. 7 -> NED and cockpit view,
+  plus the baselines (straight, constant acceleration, circular continuation) and the
+  cones of feasible positions (Eq. 17).
+
+Intrinsic variables, ``PredictionParams.intrinsics``:
+- "paper": Eq. 2 literally: k1 = |V x a_G|/V^3, k2 = det(V, a_G, A_G)/|V x a_G|^2,
+  dk1/ds from V, a_G, A_G.
+- "gyro" (the default): what the gyros measure without differentiation, and what
+  steady flight lets one average.
+  * k1 from a_G as above (no second derivative); k2 = (w . V)/V^2: a body that keeps
+    its attitude relative to the Frenet frame rotates with the frame's angular velocity
+    V (k2 t + k1 b), so the gyros give the torsion exactly in steady flight, free of
+    the agility vector, whose d(a_acc)/dt and d2w x R_A terms carry the smoother's
+    worst noise.
+  * Steady averaging: in steady flight a_G and w are constant in body axes, so the
+    helix takes them smoothed over the steady flight so far (Brown's double
+    exponential smoothing, memory up to ~1/STEADY_ALPHA_MIN outputs, no lag on a
+    linear drift), restarted whenever a component jumps by more than
+    TRANSIENT_SIGMAS of the smoother's own noise (the steady-state smoothed
+    covariance).
+  * The blend switch |d(a_G)/dt| drops the d2w x R_A term (the noisiest; zero for a
+    roll acceleration about the body x axis the IMU sits on) and is averaged with
+    a_G and w (zero mean in steady flight, restarted with them at a transient), so
+    K_W stays 1 in steady flight; ``jerk_mps3`` reports this switch value.
+  * Far out (the helix part of the blend): the Frenet helix, weighted by K_W and by
+    exp(-(tilt/AXIS_TILT_RAD)^2) of its axis' tilt from the vertical (steady turns are
+    helices about the vertical, Eq. 3); the rest goes to the vertical-axis helix: the
+    horizontal circle at the heading rate (q sin phi + r cos phi)/cos theta plus the
+    climb rate. Near (transients): the series, its weight (1 - K_W) fading as
+    1/(1 + (h/SERIES_HORIZON_S)^4) with the horizon: a third-order expansion is a
+    short-range predictor.
+  k1_per_m and k2_per_m report the averaged values the helix uses; dk1/ds (series
+  only) still comes from A_G.
+
+Status (``companion.samples.Status``): SETTLING until the smoother has seen 3 L
+samples since the last reset; NO_STATE without attitude and position samples around
+t0, or when either stream is older than ``stale_after_s`` against the newest IMU time;
+LOW_SPEED below ``min_speed_mps``; BAD_INPUT for the first output after a non-finite
+IMU sample (the smoother restarts). Only OK carries predicted positions; the other
+predictions have NaN arrays.
+
+Time base: integer µs of the IMU clock. An IMU time that goes backwards resets the
+whole pipeline (reboot, log jump); a gap of up to ``MAX_FILLED_SAMPLES`` missing
+samples is bridged by repeating the new sample, a longer one restarts the smoother.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.estimation import SensorSmoother
+from companion.geometry.cg_kinematics import G_MPS2, cg_kinematics_floats
+from companion.geometry.frenet import FrenetStatus, frenet_state, torsion_from_rotation
+from companion.geometry.rotations import R_ned_from_body_floats, turn_rate_radps
+from companion.params import PipelineParams
+from companion.prediction.baselines import circular_continuation
+from companion.prediction.blend import blend_weight
+from companion.prediction.cones import cone_edges
+from companion.prediction.helix import helix_frenet, helix_frenet_tangent
+from companion.prediction.series import series_frenet, series_frenet_tangent
+from companion.samples import AttitudeSample, ImuSample, PositionSample, Prediction, Status
+
+INTRINSICS_MODES = ("paper", "gyro")
+RING_CAPACITY = 128  # attitude / position samples kept (2.5 s at 50 Hz)
+MAX_FILLED_SAMPLES = 3  # missing IMU samples bridged without restarting the smoother
+EDGES_PER_CONE = 4
+STEADY_ALPHA_MIN = 0.1  # gyro mode: steady averages span up to 1/0.1 outputs
+AXIS_TILT_RAD = 0.1  # gyro mode: helix axes tilted this far from the vertical weigh e^-1
+SERIES_HORIZON_S = 1.6  # gyro mode: the series' weight halves at this horizon
+TRANSIENT_SIGMAS = 4.5  # gyro mode: a jump beyond this many noise sigmas ends the average
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(x: float) -> float:
+    return (x + math.pi) % _TWO_PI - math.pi
+
+
+class _Ring:
+    """Fixed-size ring of time-stamped 3- or 6-vectors (attitude, or position + velocity)."""
+
+    def __init__(self, width: int, epoch_jump_us: int, capacity: int = RING_CAPACITY) -> None:
+        self.epoch_jump_us = epoch_jump_us
+        self.times = np.zeros(capacity, dtype=np.int64)
+        self.values = np.zeros((capacity, width))
+        self.capacity = capacity
+        self.count = 0
+        self.head = -1  # index of the newest sample
+        self.newest_us = 0
+
+    def clear(self) -> None:
+        self.count = 0
+        self.head = -1
+
+    def push(self, time_us: int, *parts: np.ndarray) -> bool:
+        """Append a sample newer than the newest; an older one is dropped, an equal one
+        replaces it, and one older by more than ``epoch_jump_us`` (a reboot, a new
+        log) starts the ring afresh."""
+        if self.count and time_us < self.newest_us - self.epoch_jump_us:
+            self.clear()
+        if self.count and time_us <= self.newest_us:
+            if time_us == self.newest_us:
+                i = self.head
+            else:
+                return False
+        else:
+            i = (self.head + 1) % self.capacity
+            self.head = i
+            self.count = min(self.count + 1, self.capacity)
+        self.times[i] = time_us
+        j = 0
+        row = self.values[i]
+        for p in parts:
+            row[j:j + 3] = p
+            j += 3
+        self.newest_us = time_us
+        return True
+
+    def bracket(self, t_us: int) -> tuple[int, int, float]:
+        """Indices (i0, i1) and fraction f with value(t) = v[i0] + f (v[i1] - v[i0]).
+
+        f > 1 extrapolates past the newest sample (at most one sample interval);
+        before the oldest sample the oldest is held (f = 0). Requires count >= 1.
+        """
+        head, cap, times = self.head, self.capacity, self.times
+        if self.count == 1:
+            return head, head, 0.0
+        i1 = head
+        for _ in range(self.count - 1):
+            i0 = (i1 - 1) % cap
+            t0 = int(times[i0])
+            if t0 <= t_us:
+                t1 = int(times[i1])
+                f = (t_us - t0) / (t1 - t0)
+                return i0, i1, min(f, 2.0)
+            i1 = i0
+        return i1, i1, 0.0
+
+
+class Pipeline:
+    """The core from IMU, attitude and position samples to ``Prediction`` values.
+
+    ``push_attitude`` and ``push_position`` only buffer; ``push_imu`` steps the smoother
+    and returns a ``Prediction`` at each output tick of the IMU clock, else None.
+    Replay and live make the same calls in the same order and get the same outputs.
+    """
+
+    def __init__(self, params: PipelineParams) -> None:
+        if not isinstance(params, PipelineParams):
+            raise ValueError(f"params: expected PipelineParams, got {type(params).__name__}")
+        pp, cp = params.prediction, params.cones
+        ra = tuple(float(x) for x in params.imu_offset_body_m)
+        if len(ra) != 3 or not all(math.isfinite(x) for x in ra):
+            raise ValueError(f"imu_offset_body_m: expected 3 finite numbers, got "
+                             f"{params.imu_offset_body_m!r}")
+        if not (math.isfinite(params.stale_after_s) and params.stale_after_s > 0):
+            raise ValueError(f"stale_after_s: must be > 0, got {params.stale_after_s!r}")
+        if pp.intrinsics not in INTRINSICS_MODES:
+            raise ValueError(f"prediction.intrinsics: must be one of {INTRINSICS_MODES}, "
+                             f"got {pp.intrinsics!r}")
+        h = np.asarray(pp.horizons_s, dtype=np.float64)
+        if h.ndim != 1 or h.size == 0 or not np.all(np.isfinite(h)) or np.any(h <= 0):
+            raise ValueError(f"prediction.horizons_s: expected a non-empty list of finite "
+                             f"positive times, got {pp.horizons_s!r}")
+        if not (math.isfinite(pp.output_rate_hz) and pp.output_rate_hz > 0):
+            raise ValueError(f"prediction.output_rate_hz: must be > 0, got {pp.output_rate_hz!r}")
+        if not (0 <= pp.jerk_helix_mps3 < pp.jerk_series_mps3):
+            raise ValueError(f"prediction.jerk_helix_mps3, jerk_series_mps3: need 0 <= helix < "
+                             f"series, got {pp.jerk_helix_mps3!r}, {pp.jerk_series_mps3!r}")
+        if not pp.min_speed_mps >= 0:
+            raise ValueError(f"prediction.min_speed_mps: must be >= 0, got {pp.min_speed_mps!r}")
+        if not pp.straight_accel_mps2 >= 0:
+            raise ValueError(f"prediction.straight_accel_mps2: must be >= 0, "
+                             f"got {pp.straight_accel_mps2!r}")
+        steps = np.asarray(cp.load_factor_steps, dtype=np.float64)
+        if steps.ndim != 1 or not np.all(np.isfinite(steps)) or np.any(steps < 0):
+            raise ValueError(f"cones.load_factor_steps: expected finite steps >= 0, "
+                             f"got {cp.load_factor_steps!r}")
+        if not (math.isfinite(cp.n_max) and cp.n_max >= 1):
+            raise ValueError(f"cones.n_max: must be >= 1, got {cp.n_max!r}")
+        self._params = params
+        self._smoother = SensorSmoother(params.smoother)
+        self._lag = int(self._smoother.lag)
+        self._imu_period_us = 1e6 / params.smoother.imu_rate_hz
+        self._horizons = h
+        self._horizons.setflags(write=False)
+        self._nan_h3 = np.full((h.size, 3), np.nan)
+        self._nan_3 = np.full(3, np.nan)
+        self._nan_cones = np.full((steps.size, EDGES_PER_CONE, h.size, 3), np.nan)
+        self._steps = steps
+        self._n_max = float(cp.n_max)
+        self._ra = ra
+        self._gyro_mode = pp.intrinsics == "gyro"
+        # noise of the smoothed signals (steady-state smoother covariance): the scale
+        # of the gyro mode's transient detector
+        sig_a = math.sqrt(self._smoother.accel_model.smoothed_covariance(self._lag)[0, 0])
+        sig_g = self._smoother.gyro_model.smoothed_covariance(self._lag)
+        lever = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
+        self._avg_sigma_a = TRANSIENT_SIGMAS * math.hypot(sig_a, math.sqrt(sig_g[1, 1]) * lever)
+        self._avg_sigma_w = TRANSIENT_SIGMAS * math.sqrt(sig_g[0, 0])
+        # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
+        self._series_fade = (1.0 / (1.0 + (h / SERIES_HORIZON_S) ** 4))[:, None]
+        self._avg = [0.0] * 9  # gyro mode: first exponential averages (a_G, w, jerk)
+        self._avg2 = [0.0] * 9  # and the second (Brown's) of a_G and w
+        self._avg_n = 0
+        self._min_speed = float(pp.min_speed_mps)
+        self._straight_accel = float(pp.straight_accel_mps2)
+        self._jerk_lo = float(pp.jerk_helix_mps3)
+        self._jerk_hi = float(pp.jerk_series_mps3)
+        self._stale_us = round(params.stale_after_s * 1e6)
+        self._period_us = max(1, round(1e6 / pp.output_rate_hz))
+        self._times = np.zeros(self._lag + 1, dtype=np.int64)  # IMU times, slot k % (L + 1)
+        self._att = _Ring(3, self._stale_us)
+        self._pos = _Ring(6, self._stale_us)
+        # scratch for the per-output numbers (the returned arrays are new each time)
+        self._pv = np.empty(6)
+        self._zero3 = np.zeros(3)
+        self._hel = np.empty((h.size, 3))
+        self._ser = np.empty((h.size, 3))
+        self._hel_t = np.empty((h.size, 3))
+        self._ser_t = np.empty((h.size, 3))
+        self.dropped_attitude = 0
+        self.dropped_position = 0
+        self.reset()
+
+    # -- public state -------------------------------------------------------------------
+    @property
+    def lag_samples(self) -> int:
+        """Smoother lag L in IMU samples."""
+        return self._lag
+
+    @property
+    def delay_s(self) -> float:
+        """Smoother delay L T in seconds: t0 trails the newest IMU sample by this much."""
+        return self._lag * self._imu_period_us * 1e-6
+
+    @property
+    def horizons_s(self) -> np.ndarray:
+        return self._horizons
+
+    @property
+    def params(self) -> PipelineParams:
+        return self._params
+
+    def reset(self) -> None:
+        """Forget everything (time jump, reboot, long gap): smoother, buffers, ticks."""
+        self._smoother.reset()
+        self._att.clear()
+        self._pos.clear()
+        self._k = 0
+        self._last_imu_us: int | None = None
+        self._next_tick_us: int | None = None
+        self._bad_input = False
+        self._avg_n = 0
+
+    # -- inputs ---------------------------------------------------------------------------
+    def push_attitude(self, sample: AttitudeSample) -> None:
+        """Buffer an attitude sample (older than the newest buffered one: dropped)."""
+        e = sample.euler_rad
+        if not (math.isfinite(e[0]) and math.isfinite(e[1]) and math.isfinite(e[2])):
+            self.dropped_attitude += 1
+            return
+        if not self._att.push(int(sample.time_us), e):
+            self.dropped_attitude += 1
+
+    def push_position(self, sample: PositionSample) -> None:
+        """Buffer a position + velocity sample (older than the newest buffered one: dropped)."""
+        p, v = sample.pos_ned_m, sample.vel_ned_mps
+        if not (np.isfinite(p).all() and np.isfinite(v).all()):
+            self.dropped_position += 1
+            return
+        if not self._pos.push(int(sample.time_us), p, v):
+            self.dropped_position += 1
+
+    def push_imu(self, sample: ImuSample) -> Prediction | None:
+        """Step the smoother with one IMU sample; a ``Prediction`` at each output tick."""
+        t_us = int(sample.time_us)
+        last = self._last_imu_us
+        if last is not None:
+            dt = t_us - last
+            if dt <= 0:
+                if dt == 0:
+                    return None
+                self.reset()
+            elif dt > self._stale_us:
+                self._restart_smoother()
+        acc, gyr = sample.accel_body_mps2, sample.gyro_body_radps
+        if not (np.isfinite(acc).all() and np.isfinite(gyr).all()):
+            self._bad_input = True
+            self._restart_smoother()
+            self._last_imu_us = t_us
+            return self._tick(t_us, None)
+        last = self._last_imu_us
+        est = None
+        if last is not None and self._k > 0:
+            missing = round((t_us - last) / self._imu_period_us) - 1
+            if missing > MAX_FILLED_SAMPLES:
+                self._restart_smoother()
+            else:
+                for i in range(missing):
+                    self._times[self._k % (self._lag + 1)] = last + (i + 1) * (t_us - last) // (
+                        missing + 1)
+                    self._k += 1
+                    self._smoother.step(acc, gyr)
+        self._times[self._k % (self._lag + 1)] = t_us
+        self._k += 1
+        est = self._smoother.step(acc, gyr)
+        self._last_imu_us = t_us
+        return self._tick(t_us, est)
+
+    # -- internals ------------------------------------------------------------------------
+    def _restart_smoother(self) -> None:
+        self._smoother.reset()
+        self._k = 0
+        self._avg_n = 0
+
+    def _tick(self, t_us: int, est: tuple[np.ndarray, np.ndarray] | None) -> Prediction | None:
+        nxt = self._next_tick_us
+        if nxt is None:
+            nxt = -(-t_us // self._period_us) * self._period_us
+        if t_us < nxt:
+            self._next_tick_us = nxt
+            return None
+        self._next_tick_us = (t_us // self._period_us + 1) * self._period_us
+        t0_us = t_us - round(self._lag * self._imu_period_us)
+        if self._bad_input:
+            self._bad_input = False
+            return self._empty(Status.BAD_INPUT, t0_us, t_us)
+        if est is None or not self._smoother.settled:
+            return self._empty(Status.SETTLING, t0_us, t_us)
+        t0_us = int(self._times[(self._k - 1 - self._lag) % (self._lag + 1)])
+        return self._predict(t0_us, t_us, est)
+
+    def _empty(self, status: Status, t0_us: int, t_us: int) -> Prediction:
+        nan = math.nan
+        h3 = self._nan_h3
+        return Prediction(
+            status=status, t0_us=t0_us, t_us=t_us, horizons_s=self._horizons,
+            pos_ned_m=self._nan_3.copy(), vel_ned_mps=self._nan_3.copy(),
+            pred_ned_m=h3.copy(), pred_vel_ned_mps=h3.copy(), helix_pred_ned_m=h3.copy(),
+            series_pred_ned_m=h3.copy(), pred_body_m=h3.copy(), k1_per_m=nan, k2_per_m=nan,
+            dk1_ds_per_m2=nan, kw=nan, jerk_mps3=nan, straight=False,
+            cones_ned_m=self._nan_cones.copy(),
+            baselines_ned_m={"straight": h3.copy(), "const_accel": h3.copy(),
+                             "circular": h3.copy()},
+        )
+
+    def _state_at(self, t0_us: int, t_us: int) -> tuple[tuple[float, ...], np.ndarray,
+                                                           np.ndarray] | None:
+        """Attitude (roll, pitch, yaw) and position, velocity at t0, or None (NO_STATE)."""
+        att, pos = self._att, self._pos
+        if att.count == 0 or pos.count == 0:
+            return None
+        stale = self._stale_us
+        if t_us - att.newest_us > stale or t_us - pos.newest_us > stale:
+            return None
+        i0, i1, f = att.bracket(t0_us)
+        e0, e1 = att.values[i0], att.values[i1]
+        r0, p0, y0 = float(e0[0]), float(e0[1]), float(e0[2])
+        if i0 != i1:
+            r = _wrap(r0 + f * _wrap(float(e1[0]) - r0))
+            p = p0 + f * (float(e1[1]) - p0)
+            y = _wrap(y0 + f * _wrap(float(e1[2]) - y0))
+        else:
+            r, p, y = r0, p0, y0
+        pv = self._pv
+        newest = pos.head
+        if t0_us >= pos.newest_us or pos.count == 1:
+            # at or after the newest sample (or only one): dead-reckon with its velocity
+            pv[:] = pos.values[newest]
+            dt_s = (t0_us - pos.newest_us) * 1e-6
+            if dt_s > 0.0:
+                pv[:3] += dt_s * pv[3:]
+        else:
+            i0, i1, f = pos.bracket(t0_us)
+            if i0 == i1:  # before the oldest sample: hold it
+                pv[:] = pos.values[i0]
+            else:
+                # cubic Hermite on positions and velocities; its derivative for the velocity
+                dt_s = (int(pos.times[i1]) - int(pos.times[i0])) * 1e-6
+                a, b = pos.values[i0], pos.values[i1]
+                f2, f3 = f * f, f * f * f
+                h00, h10, h01, h11 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f, 3 * f2 - 2 * f3, f3 - f2
+                d00, d10, d11 = 6 * f2 - 6 * f, 3 * f2 - 4 * f + 1, 3 * f2 - 2 * f
+                pv[:3] = h00 * a[:3] + h01 * b[:3] + dt_s * (h10 * a[3:] + h11 * b[3:])
+                pv[3:] = d00 * (a[:3] - b[:3]) / dt_s + d10 * a[3:] + d11 * b[3:]
+        return (r, p, y), pv[:3], pv[3:]
+
+    def _steady_average(self, a_b: tuple[float, float, float], w: list[float],
+                        j: tuple[float, float, float]
+                        ) -> tuple[tuple[float, float, float], tuple[float, float, float],
+                                   tuple[float, float, float]]:
+        """Gyro mode: a_G and w (body axes) smoothed over the steady flight so far, and
+        the mean of the switch jerk ``j``.
+
+        In steady flight a_G and w are constant in body axes (the body turns with the
+        path). They go through Brown's double exponential smoothing (s1 = EMA(x),
+        s2 = EMA(s1), level 2 s1 - s2: no lag on a linear drift, such as the slow
+        settling after a maneuver) with alpha = max(1/n, STEADY_ALPHA_MIN), n the
+        outputs since the restart; ``j`` (zero mean when steady) by the EMA alone. A
+        jump of a_G or w beyond TRANSIENT_SIGMAS of the smoother's own noise in any
+        component is a transient: everything restarts from the current values.
+        """
+        s1, s2 = self._avg, self._avg2
+        n = self._avg_n
+        if n:
+            sa, sw = self._avg_sigma_a, self._avg_sigma_w
+            for i in range(3):
+                if abs(a_b[i] - s1[i]) > sa or abs(w[i] - s1[3 + i]) > sw:
+                    n = 0
+                    break
+        if n == 0:
+            s1[0], s1[1], s1[2] = a_b
+            s1[3], s1[4], s1[5] = w
+            s1[6], s1[7], s1[8] = j
+            s2[:] = s1
+            self._avg_n = 1
+        else:
+            n += 1
+            self._avg_n = n
+            alpha = max(1.0 / n, STEADY_ALPHA_MIN)
+            for i in range(3):
+                s1[i] += alpha * (a_b[i] - s1[i])
+                s1[3 + i] += alpha * (w[i] - s1[3 + i])
+                s1[6 + i] += alpha * (j[i] - s1[6 + i])
+            for i in range(6):
+                s2[i] += alpha * (s1[i] - s2[i])
+        lv = [2.0 * s1[i] - s2[i] for i in range(6)]
+        return (lv[0], lv[1], lv[2]), (lv[3], lv[4], lv[5]), (s1[6], s1[7], s1[8])
+
+    @staticmethod
+    def _vertical_axis_weight(fh, k1: float, k2: float) -> float:
+        """exp(-(tilt/AXIS_TILT_RAD)^2), tilt the angle between the helix axis (the Darboux
+        vector k2 t + k1 b) and the vertical; 1 for a straight frame."""
+        if fh.status is not FrenetStatus.OK:
+            return 1.0
+        t, b = fh.t, fh.b
+        a0, a1, a2 = k2 * t[0] + k1 * b[0], k2 * t[1] + k1 * b[1], k2 * t[2] + k1 * b[2]
+        norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        if norm == 0.0:
+            return 1.0
+        tilt = math.acos(min(1.0, abs(a2) / norm))
+        return math.exp(-((tilt / AXIS_TILT_RAD) ** 2))
+
+    def _predict(self, t0_us: int, t_us: int, est: tuple[np.ndarray, np.ndarray]
+                 ) -> Prediction:
+        state = self._state_at(t0_us, t_us)
+        if state is None:
+            return self._empty(Status.NO_STATE, t0_us, t_us)
+        (roll, pitch, yaw), pos0, vel = state
+        acc_est, gyr_est = est
+        af = acc_est[:, 0].tolist()
+        afd = acc_est[:, 1].tolist()
+        w = gyr_est[:, 0].tolist()
+        dw = gyr_est[:, 1].tolist()
+        d2w = gyr_est[:, 2].tolist()
+        R = R_ned_from_body_floats(roll, pitch, yaw)
+        gb = (G_MPS2 * R[6], G_MPS2 * R[7], G_MPS2 * R[8])
+        a_b, j_b, A_b = cg_kinematics_floats(af, afd, w, dw, d2w, gb, self._ra)
+        a_n = _rot(R, a_b)
+        A_n = _rot(R, A_b)
+        v = vel.tolist()
+        fs = frenet_state(v, a_n, A_n, self._min_speed, self._straight_accel)
+        if fs.status is FrenetStatus.LOW_SPEED:
+            return self._empty(Status.LOW_SPEED, t0_us, t_us)
+        if self._gyro_mode:
+            # the switch without d2w x R_A (the noisiest term of Eq. 11, zero for a roll
+            # acceleration about the x axis the IMU sits on), averaged with a_G and w
+            xa, ya, za = self._ra
+            ddp, ddq, ddr = d2w
+            j_sw = (j_b[0] + ddq * za - ddr * ya, j_b[1] + ddr * xa - ddp * za,
+                    j_b[2] + ddp * ya - ddq * xa)
+            a_avg, w_avg, (j0, j1, j2) = self._steady_average(a_b, w, j_sw)
+        else:
+            j0, j1, j2 = j_b
+        jerk = math.sqrt(j0 * j0 + j1 * j1 + j2 * j2)
+        kw = blend_weight(jerk, self._jerk_lo, self._jerk_hi)
+        straight = fs.status is FrenetStatus.STRAIGHT
+        k1 = fs.k1_per_m
+        if straight:
+            k2 = 0.0
+            dk1 = 0.0
+            fh = fs
+            k1h = k2h = 0.0
+        elif self._gyro_mode:
+            k2 = torsion_from_rotation(v, _rot(R, w))
+            dk1 = fs.dk1_ds_per_m2
+            fh = frenet_state(v, _rot(R, a_avg), A_n, self._min_speed, self._straight_accel)
+            k1h = fh.k1_per_m
+            k2h = torsion_from_rotation(v, _rot(R, w_avg)) if fh.status is FrenetStatus.OK \
+                else 0.0
+        else:
+            k2 = fs.k2_per_m
+            dk1 = fs.dk1_ds_per_m2
+            fh = fs
+            k1h, k2h = k1, k2
+        speed = fs.speed_mps
+        h = self._horizons
+        s = speed * h
+        hel, ser, hel_t, ser_t = self._hel, self._ser, self._hel_t, self._ser_t
+        if straight:
+            hel[:] = 0.0
+            hel[:, 0] = s
+            ser[:] = hel
+            hel_t[:] = 0.0
+            hel_t[:, 0] = 1.0
+            ser_t[:] = hel_t
+        else:
+            if fh.status is FrenetStatus.STRAIGHT:
+                hel[:] = 0.0
+                hel[:, 0] = s
+                hel_t[:] = 0.0
+                hel_t[:, 0] = 1.0
+            else:
+                helix_frenet(k1h, k2h, s, out=hel)
+                helix_frenet_tangent(k1h, k2h, s, out=hel_t)
+            series_frenet(k1, k2, dk1, s, out=ser)
+            series_frenet_tangent(k1, k2, dk1, s, out=ser_t)
+        F = np.array((fs.t, fs.n, fs.b))  # rows t, n, b: dR_F @ F = L_IF dR_F
+        Fh = F if fh is fs else np.array((fh.t, fh.n, fh.b))
+        d_hel = hel @ Fh
+        d_ser = ser @ F
+        hel_tn = hel_t @ Fh
+        ser_tn = ser_t @ F
+        psi_dot = turn_rate_radps(roll, pitch, w[1], w[2])
+        d_circ = circular_continuation(self._zero3, vel, psi_dot, h)
+        if self._gyro_mode and not straight:
+            # far out: the Frenet helix while its axis is vertical (a steady turn, Eq. 3),
+            # else and in transients the vertical-axis helix; near: the series in transients
+            wf = kw * self._vertical_axis_weight(fh, k1h, k2h)
+            if wf < 1.0:
+                circ_t = _circle_tangent(vel, psi_dot, h)
+                d_long = wf * d_hel + (1.0 - wf) * d_circ
+                long_t = wf * hel_tn + (1.0 - wf) * circ_t
+            else:
+                d_long, long_t = d_hel, hel_tn
+            ws = (1.0 - kw) * self._series_fade
+            wh = 1.0 - ws
+        else:
+            d_long, long_t = d_hel, hel_tn
+            wh, ws = kw, 1.0 - kw
+        d_ned = wh * d_long + ws * d_ser
+        pred = d_ned + pos0
+        Rm = np.array(R).reshape(3, 3)
+        pred_body = d_ned @ Rm
+        pred_vel = speed * (wh * long_t + ws * ser_tn)
+        helix_ned = d_hel + pos0
+        series_ned = d_ser + pos0
+        a_arr = np.array(a_n)
+        hh = h[:, None]
+        straight_bl = pos0 + hh * vel
+        const_acc = straight_bl + (0.5 * hh * hh) * a_arr
+        circular = d_circ + pos0
+        cones = cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max)
+        return Prediction(
+            status=Status.OK, t0_us=t0_us, t_us=t_us, horizons_s=h,
+            pos_ned_m=pos0.copy(), vel_ned_mps=vel.copy(),
+            pred_ned_m=pred, pred_vel_ned_mps=pred_vel, helix_pred_ned_m=helix_ned,
+            series_pred_ned_m=series_ned, pred_body_m=pred_body, k1_per_m=k1h, k2_per_m=k2h,
+            dk1_ds_per_m2=dk1, kw=kw, jerk_mps3=jerk, straight=straight, cones_ned_m=cones,
+            baselines_ned_m={"straight": straight_bl, "const_accel": const_acc,
+                             "circular": circular},
+        )
+
+
+def _circle_tangent(vel: np.ndarray, turn_rate_radps: float, h: np.ndarray) -> np.ndarray:
+    """Unit tangents (H, 3) along the vertical-axis helix of ``circular_continuation``:
+    the horizontal velocity turned by psi' h, the vertical speed kept."""
+    c, sn = np.cos(turn_rate_radps * h), np.sin(turn_rate_radps * h)
+    vn, ve, vd = float(vel[0]), float(vel[1]), float(vel[2])
+    speed = math.sqrt(vn * vn + ve * ve + vd * vd)
+    tan = np.empty((h.size, 3))
+    tan[:, 0] = (vn * c - ve * sn) / speed
+    tan[:, 1] = (ve * c + vn * sn) / speed
+    tan[:, 2] = vd / speed
+    return tan
+
+
+def _rot(R: tuple[float, ...], x: tuple[float, float, float] | list[float]
+         ) -> tuple[float, float, float]:
+    """R @ x for a row-major 3x3 of floats and a float triple."""
+    x0, x1, x2 = x
+    return (R[0] * x0 + R[1] * x1 + R[2] * x2,
+            R[3] * x0 + R[4] * x1 + R[5] * x2,
+            R[6] * x0 + R[7] * x1 + R[8] * x2)

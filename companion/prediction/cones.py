@@ -1,0 +1,102 @@
+"""Cones of feasible positions (Eq. 17, with the n_max limit).
+
+What a step in the pilot's pitch or roll command would do to the path: the normal
+load factor n_z steps by dn_z, the bank by d(phi), and the edges are traced with the
+second-order terms only (steps in the acceleration, so the third-order terms of Eq. 6
+are dropped): R(h) = R(t0) + V h + a'_perp h^2 / 2 with a'_perp the stepped
+acceleration normal to the velocity.
+
+Definitions (NED, from the c.g. velocity V and inertial acceleration a at t0):
+- t = V/|V|; u = unit normal to t in the vertical plane, pointing up; r = t x u
+  (to the right). The lift-like specific force f_perp = (a - g)_perp =
+  n_z g (cos mu u + sin mu r): n_z >= 0 is the normal load factor, mu its bank
+  about the velocity (positive right wing down), a'_perp = g_perp + f'_perp.
+- The balanced-turn bank of a load factor n is phi(n) = arccos(1/n) for n >= 1
+  (0 below); Eq. 17, cos(phi + d(phi)) = 1/(n_z + dn_z), gives
+  d(phi) = phi(n_z + dn_z) - phi(n_z).
+
+Four edges per step dn_z (the axis E of the output, in this order):
+  0 PULL  n_z + dn_z at the current bank mu
+  1 PUSH  n_z - dn_z at the current bank mu
+  2 RIGHT n_z + dn_z at bank mu + d(phi)
+  3 LEFT  n_z + dn_z at bank mu - d(phi)
+The load factor is clamped to |n'| <= n_max (and a step never moves it the wrong
+way when n_z is already beyond n_max); d(phi) is computed with the clamped n'. With
+dn_z = 0 every edge is the second-order prediction.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+G_MPS2 = 9.80665
+EDGE_NAMES = ("pull", "push", "right", "left")
+
+
+def balanced_bank_rad(n: float) -> float:
+    """Bank angle of a balanced level turn at load factor n: arccos(1/n), 0 for n < 1."""
+    return math.acos(1.0 / n) if n > 1.0 else 0.0
+
+
+def cone_accelerations(vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray,
+                       load_factor_steps: tuple[float, ...] | np.ndarray, n_max: float,
+                       g_mps2: float = G_MPS2) -> np.ndarray:
+    """Stepped normal accelerations a'_perp ``(C, 4, 3)`` NED for the cone edges."""
+    v0, v1, v2 = (float(x) for x in vel_ned_mps)
+    speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    t = (v0 / speed, v1 / speed, v2 / speed)
+    # u: up, normal to t in the vertical plane (vertical flight: any normal)
+    ut = -t[2]
+    u = (-ut * t[0], -ut * t[1], -1.0 - ut * t[2])
+    un = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    if un < 1e-9:
+        e = (1.0, 0.0, 0.0) if abs(t[0]) < 0.9 else (0.0, 1.0, 0.0)
+        et = e[0] * t[0] + e[1] * t[1] + e[2] * t[2]
+        u = (e[0] - et * t[0], e[1] - et * t[1], e[2] - et * t[2])
+        un = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    u = (u[0] / un, u[1] / un, u[2] / un)
+    r = (t[1] * u[2] - t[2] * u[1], t[2] * u[0] - t[0] * u[2], t[0] * u[1] - t[1] * u[0])
+    a = [float(x) for x in acc_ned_mps2]
+    f = (a[0], a[1], a[2] - g_mps2)
+    fu = f[0] * u[0] + f[1] * u[1] + f[2] * u[2]
+    fr = f[0] * r[0] + f[1] * r[1] + f[2] * r[2]
+    nz = math.hypot(fu, fr) / g_mps2
+    mu = math.atan2(fr, fu)
+    gt = g_mps2 * t[2]
+    g_perp = np.array([-gt * t[0], -gt * t[1], g_mps2 - gt * t[2]])
+    u_arr, r_arr = np.array(u), np.array(r)
+    steps = np.asarray(load_factor_steps, dtype=np.float64)
+    out = np.empty((steps.size, 4, 3))
+    phi0 = balanced_bank_rad(nz)
+    top = max(n_max, nz)
+    bottom = min(-n_max, nz)
+    for i, dn in enumerate(steps):
+        n_up = min(nz + dn, top)
+        n_dn = max(nz - dn, bottom)
+        dphi = balanced_bank_rad(n_up) - phi0
+        for j, (n_e, mu_e) in enumerate(((n_up, mu), (n_dn, mu), (n_up, mu + dphi),
+                                         (n_up, mu - dphi))):
+            out[i, j] = g_perp + n_e * g_mps2 * (math.cos(mu_e) * u_arr + math.sin(mu_e) * r_arr)
+    return out
+
+
+def cone_edges(pos0_ned_m: np.ndarray, vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray,
+               horizons_s: np.ndarray, load_factor_steps: tuple[float, ...] | np.ndarray,
+               n_max: float, g_mps2: float = G_MPS2, out: np.ndarray | None = None
+               ) -> np.ndarray:
+    """Edge paths ``(C, 4, H, 3)`` NED: R(t0) + V h + a'_perp h^2/2 at the horizons ``(H,)``.
+
+    ``acc_ned_mps2`` is the c.g. inertial acceleration a_G in NED; ``vel_ned_mps`` must
+    be nonzero (the pipeline calls this only above the minimum speed).
+    """
+    h = np.asarray(horizons_s, dtype=np.float64)
+    acc = cone_accelerations(vel_ned_mps, acc_ned_mps2, load_factor_steps, n_max, g_mps2)
+    base = np.asarray(pos0_ned_m, dtype=np.float64) + h[:, None] * np.asarray(vel_ned_mps)
+    half_h2 = 0.5 * h * h
+    if out is None:
+        out = np.empty(acc.shape[:2] + h.shape + (3,))
+    np.multiply(acc[:, :, None, :], half_h2[None, None, :, None], out=out)
+    out += base
+    return out

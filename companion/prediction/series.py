@@ -1,0 +1,57 @@
+"""The third-order series predictor (Eq. 6) and its second-order truncation.
+
+    x_F = s - k1^2 s^3/6,  y_F = k1 s^2/2 + (dk1/ds) s^3/6,  z_F = k1 k2 s^3/6
+
+accurate to O(s^4) for any smooth path from the intrinsics at the start point
+(k1, k2, dk1/ds at t0); used for short-term prediction in transients. The
+second-order form (x_F = s, y_F = k1 s^2/2, z_F = 0) is the osculating parabola the
+cones of Eq. 17 are traced with.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def series_frenet(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float, s_m: np.ndarray,
+                  out: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 6 at arc lengths ``s_m`` ``(H,)`` -> ``(H, 3)`` (written into ``out`` when given)."""
+    s = np.asarray(s_m, dtype=np.float64)
+    s2 = s * s
+    s3 = s2 * s / 6.0
+    if out is None:
+        out = np.empty((*s.shape, 3))
+    out[..., 0] = s - k1_per_m * k1_per_m * s3
+    out[..., 1] = 0.5 * k1_per_m * s2 + dk1_ds_per_m2 * s3
+    out[..., 2] = k1_per_m * k2_per_m * s3
+    return out
+
+
+def series_frenet_tangent(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float,
+                          s_m: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """d/ds of Eq. 6: (1 - k1^2 s^2/2, k1 s + (dk1/ds) s^2/2, k1 k2 s^2/2)."""
+    s = np.asarray(s_m, dtype=np.float64)
+    s2 = 0.5 * s * s
+    if out is None:
+        out = np.empty((*s.shape, 3))
+    out[..., 0] = 1.0 - k1_per_m * k1_per_m * s2
+    out[..., 1] = k1_per_m * s + dk1_ds_per_m2 * s2
+    out[..., 2] = k1_per_m * k2_per_m * s2
+    return out
+
+
+def second_order_frenet(k1_per_m: float, s_m: np.ndarray) -> np.ndarray:
+    """Eq. 6 without its third-order terms: (s, k1 s^2/2, 0)."""
+    s = np.asarray(s_m, dtype=np.float64)
+    out = np.zeros((*s.shape, 3))
+    out[..., 0] = s
+    out[..., 1] = 0.5 * k1_per_m * s * s
+    return out
+
+
+def straight_frenet(s_m: np.ndarray) -> np.ndarray:
+    """The straight-line prediction along t: (s, 0, 0)."""
+    s = np.asarray(s_m, dtype=np.float64)
+    out = np.zeros((*s.shape, 3))
+    out[..., 0] = s
+    return out

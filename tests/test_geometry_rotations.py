@@ -1,0 +1,101 @@
+"""Rotations NED <-> body: 3-2-1 Euler, quaternion (w, x, y, z), Euler rates, wrap."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.geometry.rotations import (
+    R_ned_from_body,
+    R_ned_from_body_floats,
+    R_ned_from_body_quat,
+    euler_from_R_ned_from_body,
+    euler_rates_from_body_rates,
+    interpolate_euler,
+    quat_from_euler,
+    turn_rate_radps,
+    wrap_pi,
+)
+
+
+def _random_euler(rng: np.random.Generator, n: int) -> np.ndarray:
+    return np.column_stack([rng.uniform(-math.pi, math.pi, n), rng.uniform(-1.5, 1.5, n),
+                            rng.uniform(-math.pi, math.pi, n)])
+
+
+@pytest.mark.parametrize(("euler", "body", "ned"), [
+    ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (1.0, 0.0, 0.0)),
+    ((0.0, 0.0, math.pi / 2), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),  # nose east
+    ((0.0, math.pi / 2, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0)),  # nose up
+    ((math.pi / 2, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),  # right wing down
+    ((0.0, 0.0, math.pi / 2), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0)),
+])
+def test_R_ned_from_body_maps_known_pairs(euler, body, ned) -> None:
+    R = R_ned_from_body(np.array(euler))
+    assert np.max(np.abs(R @ np.array(body) - np.array(ned))) < 1e-15
+
+
+def test_rotations_are_orthonormal_and_proper_over_many_samples() -> None:
+    rng = np.random.default_rng(1)
+    R = R_ned_from_body(_random_euler(rng, 200))
+    eye = np.einsum("nji,njk->nik", R, R)
+    assert np.max(np.abs(eye - np.eye(3))) < 1e-14
+    assert np.max(np.abs(np.linalg.det(R) - 1.0)) < 1e-14
+
+
+def test_float_form_equals_array_form() -> None:
+    rng = np.random.default_rng(2)
+    for e in _random_euler(rng, 20):
+        R = np.array(R_ned_from_body_floats(*e)).reshape(3, 3)
+        assert np.max(np.abs(R - R_ned_from_body(e))) < 1e-15
+
+
+def test_quaternion_and_euler_give_the_same_rotation() -> None:
+    rng = np.random.default_rng(3)
+    e = _random_euler(rng, 100)
+    q = quat_from_euler(e)
+    assert np.max(np.abs(R_ned_from_body_quat(q) - R_ned_from_body(e))) < 1e-14
+    assert np.max(np.abs(R_ned_from_body_quat(-q) - R_ned_from_body(e))) < 1e-14
+    assert np.max(np.abs(R_ned_from_body_quat(2.0 * q) - R_ned_from_body(e))) < 1e-14
+
+
+def test_euler_round_trip() -> None:
+    rng = np.random.default_rng(4)
+    e = _random_euler(rng, 100)
+    back = euler_from_R_ned_from_body(R_ned_from_body(e))
+    assert np.max(np.abs(wrap_pi(back - e))) < 1e-12
+
+
+def test_euler_rates_match_finite_differences_of_the_rotation() -> None:
+    rng = np.random.default_rng(5)
+    e = _random_euler(rng, 30)
+    rates = rng.normal(0.0, 0.5, (30, 3))
+    h = 1e-6
+    R0 = R_ned_from_body(e)
+    dR = (R_ned_from_body(e + h * rates) - R_ned_from_body(e - h * rates)) / (2 * h)
+    W = np.einsum("nji,njk->nik", R0, dR)  # R^T dR/dt = [w]x, body rates
+    omega = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], axis=-1)
+    assert np.max(np.abs(euler_rates_from_body_rates(e, omega) - rates)) < 1e-8
+    for i in range(30):
+        assert turn_rate_radps(e[i, 0], e[i, 1], omega[i, 1], omega[i, 2]) == pytest.approx(
+            rates[i, 2], abs=1e-8)
+
+
+def test_interpolation_crosses_the_yaw_wrap_the_short_way() -> None:
+    e0 = np.array([0.1, 0.05, math.pi - 0.02])
+    e1 = np.array([0.1, 0.05, -math.pi + 0.02])
+    mid = interpolate_euler(e0, e1, 0.5)
+    assert abs(abs(mid[2]) - math.pi) < 1e-12
+    quarter = interpolate_euler(e0, e1, 0.25)
+    assert quarter[2] == pytest.approx(math.pi - 0.01, abs=1e-12)
+    three_q = interpolate_euler(e0, e1, 0.75)
+    assert three_q[2] == pytest.approx(-math.pi + 0.01, abs=1e-12)
+
+
+def test_bad_shapes_raise_value_errors_naming_the_argument() -> None:
+    with pytest.raises(ValueError, match="euler_rad"):
+        R_ned_from_body(np.zeros(4))
+    with pytest.raises(ValueError, match="q_wxyz"):
+        R_ned_from_body_quat(np.zeros(3))

@@ -1,0 +1,284 @@
+"""The Pipeline on exact synthetic flights: accuracy, statuses, cadence, resets."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_pipeline_flight import SteadyTurn, samples
+
+from companion.params import ConeParams, PipelineParams, PredictionParams
+from companion.pipeline import Pipeline
+from companion.samples import ImuSample, Prediction, Status
+
+
+def _params(turn: SteadyTurn, mode: str = "gyro", **pred) -> PipelineParams:
+    return PipelineParams(imu_offset_body_m=turn.imu_offset_body_m,
+                          prediction=PredictionParams(intrinsics=mode, **pred))
+
+
+def _run(p: Pipeline, stream: list, skip=lambda kind, s: False) -> list[Prediction]:
+    out = []
+    for kind, s in stream:
+        if skip(kind, s):
+            continue
+        if kind == "imu":
+            r = p.push_imu(s)
+            if r is not None:
+                out.append(r)
+        elif kind == "att":
+            p.push_attitude(s)
+        else:
+            p.push_position(s)
+    return out
+
+
+TURNS = [
+    SteadyTurn(),  # climbing right turn, 3 m IMU offset
+    SteadyTurn(turn_rate_radps=-math.radians(8.0), climb_mps=-12.0, track0_rad=math.pi - 0.15,
+               imu_offset_body_m=(3.0, 0.3, -0.5)),  # descending left turn across the yaw wrap
+    SteadyTurn(turn_rate_radps=math.radians(14.5), climb_mps=0.0, track0_rad=-math.pi + 0.1),
+]
+
+
+@pytest.mark.parametrize("mode", ["paper", "gyro"])
+@pytest.mark.parametrize("turn", TURNS, ids=["climb_right", "descend_left_wrap", "level_right"])
+def test_steady_turn_predictions_match_the_analytic_future(turn: SteadyTurn, mode: str) -> None:
+    p = Pipeline(_params(turn, mode, horizons_s=(1.0, 2.0, 5.0, 10.0, 20.0)))
+    outs = [o for o in _run(p, samples(turn, 59.0, 3.0)) if o.status is Status.OK]
+    assert len(outs) >= 30
+    k1, k2 = turn.k1_k2()
+    for o in outs:
+        t = o.t0_us * 1e-6 + o.horizons_s
+        truth = turn.position(t)
+        s = turn.speed_mps * o.horizons_s
+        err = np.linalg.norm(o.pred_ned_m - truth, axis=1)
+        assert np.max(err / s) < 1e-7
+        assert np.max(np.linalg.norm(o.helix_pred_ned_m - truth, axis=1) / s) < 1e-7
+        assert np.max(np.abs(o.pred_vel_ned_mps - turn.velocity(t))) < 1e-4
+        assert o.k1_per_m == pytest.approx(k1, rel=1e-7)
+        assert o.k2_per_m == pytest.approx(k2, rel=1e-6, abs=1e-10)
+        assert o.kw == 1.0 and o.jerk_mps3 < 1e-6 and not o.straight
+        assert np.max(np.abs(o.pos_ned_m - turn.position(np.array([o.t0_us * 1e-6]))[0])) < 1e-3
+        # circular continuation is exact on a vertical-axis helix too
+        assert np.max(np.abs(o.baselines_ned_m["circular"] - truth)) < 1e-3
+        assert np.max(np.abs(o.baselines_ned_m["straight"] - o.pos_ned_m
+                             - np.outer(o.horizons_s, o.vel_ned_mps))) < 1e-9
+        # cockpit view: body components of the increment
+        from companion.geometry.rotations import R_ned_from_body
+        R = R_ned_from_body(turn.euler(np.array([o.t0_us * 1e-6]))[0])
+        assert np.max(np.abs(o.pred_body_m @ R.T + o.pos_ned_m - o.pred_ned_m)) < 1e-6
+        assert o.cones_ned_m.shape == (2, 4, 5, 3) and np.all(np.isfinite(o.cones_ned_m))
+
+
+def test_status_is_settling_then_ok_at_the_output_rate() -> None:
+    turn = SteadyTurn()
+    p = Pipeline(_params(turn))
+    outs = _run(p, samples(turn, 60.0, 2.0))
+    statuses = [o.status for o in outs]
+    first_ok = statuses.index(Status.OK)
+    assert first_ok > 0 and set(statuses[:first_ok]) == {Status.SETTLING}
+    assert set(statuses[first_ok:]) == {Status.OK}
+    # settled after 3 L samples or more (the smoother's rule), within one output period
+    t_first_ok = outs[first_ok].t_us - 60_000_000
+    assert t_first_ok >= 3 * p.lag_samples * 5000 - 50_000
+    # one output per 50 ms of IMU time, on the ticks; t0 = t - L T
+    t = np.array([o.t_us for o in outs])
+    assert np.all(np.diff(t) == 50_000) and np.all(t % 50_000 == 0)
+    assert all(o.t_us - o.t0_us == p.lag_samples * 5000 for o in outs)
+    assert p.delay_s == pytest.approx(p.lag_samples * 0.005)
+    settling = outs[0]
+    assert np.all(np.isnan(settling.pred_ned_m)) and math.isnan(settling.k1_per_m)
+    assert set(settling.baselines_ned_m) == {"straight", "const_accel", "circular"}
+
+
+def test_no_state_when_the_attitude_stream_stops_and_ok_when_it_returns() -> None:
+    turn = SteadyTurn()
+    p = Pipeline(_params(turn))
+    gap = (61.5e6, 62.5e6)
+    outs = _run(p, samples(turn, 60.0, 3.5),
+                skip=lambda kind, s: kind == "att" and gap[0] <= s.time_us < gap[1])
+    by_t = {o.t_us: o.status for o in outs}
+    assert by_t[61_450_000] is Status.OK
+    stale = int(p.params.stale_after_s * 1e6)
+    for t_us, status in by_t.items():
+        if gap[0] + stale + 20_000 <= t_us < gap[1]:
+            assert status is Status.NO_STATE, t_us
+    assert by_t[63_450_000] is Status.OK
+    assert Status.NO_STATE in by_t.values()
+
+
+def test_no_state_without_any_position() -> None:
+    turn = SteadyTurn()
+    p = Pipeline(_params(turn))
+    outs = _run(p, samples(turn, 60.0, 1.0), skip=lambda kind, s: kind == "pos")
+    assert outs[-1].status is Status.NO_STATE
+
+
+def test_low_speed_when_slow() -> None:
+    turn = SteadyTurn(speed_h_mps=3.0, climb_mps=0.5, turn_rate_radps=0.1)
+    p = Pipeline(_params(turn))
+    outs = _run(p, samples(turn, 60.0, 1.0))
+    assert outs[-1].status is Status.LOW_SPEED
+    assert np.all(np.isnan(outs[-1].pred_ned_m))
+
+
+def test_straight_flight_predicts_the_straight_line() -> None:
+    turn = SteadyTurn(turn_rate_radps=0.0, climb_mps=5.0)
+    p = Pipeline(_params(turn))
+    outs = [o for o in _run(p, samples(turn, 60.0, 1.5)) if o.status is Status.OK]
+    assert outs
+    for o in outs:
+        assert o.straight and np.isfinite(o.k1_per_m) and o.k2_per_m == 0.0
+        truth = turn.position(o.t0_us * 1e-6 + o.horizons_s)
+        assert np.max(np.abs(o.pred_ned_m - truth)) < 1e-6
+        assert np.max(np.abs(o.series_pred_ned_m - truth)) < 1e-6
+        assert np.all(np.isfinite(o.cones_ned_m))
+
+
+def test_reset_restarts_and_replays_identically() -> None:
+    turn = SteadyTurn()
+    stream = samples(turn, 60.0, 1.0)
+    p = Pipeline(_params(turn))
+    first = _run(p, stream)
+    p.reset()
+    again = _run(p, stream)
+    assert [o.status for o in again] == [o.status for o in first]
+    for a, b in zip(first, again, strict=True):
+        assert a.t0_us == b.t0_us
+        assert np.array_equal(a.pred_ned_m, b.pred_ned_m, equal_nan=True)
+        assert np.array_equal(a.cones_ned_m, b.cones_ned_m, equal_nan=True)
+    assert again[0].status is Status.SETTLING
+
+
+def test_time_going_backwards_resets_the_pipeline() -> None:
+    turn = SteadyTurn()
+    p = Pipeline(_params(turn))
+    outs = _run(p, samples(turn, 60.0, 1.0))
+    assert outs[-1].status is Status.OK
+    back = _run(p, samples(turn, 30.0, 1.0))  # a reboot: all three streams start over
+    assert back and back[0].status is Status.SETTLING
+    assert back[-1].status is Status.OK
+    truth = turn.position(back[-1].t0_us * 1e-6 + back[-1].horizons_s)
+    assert np.max(np.abs(back[-1].pred_ned_m - truth)) < 1e-3
+
+
+def test_a_non_finite_imu_sample_gives_bad_input_then_settles_again() -> None:
+    turn = SteadyTurn()
+    stream = samples(turn, 60.0, 1.5)
+    bad_t = 60_800_000
+    stream = [(k, ImuSample(s.time_us, np.array([np.nan, 0.0, 0.0]), s.gyro_body_radps))
+              if k == "imu" and s.time_us == bad_t else (k, s) for k, s in stream]
+    p = Pipeline(_params(turn))
+    outs = _run(p, stream)
+    after = [o for o in outs if o.t_us >= bad_t]
+    assert after[0].status is Status.BAD_INPUT
+    assert after[1].status is Status.SETTLING
+    assert outs[-1].status is Status.OK
+
+
+def test_one_missing_imu_sample_is_bridged() -> None:
+    turn = SteadyTurn()
+    drop = 60_700_000
+    p = Pipeline(_params(turn))
+    outs = _run(p, samples(turn, 60.0, 1.5), skip=lambda k, s: k == "imu" and s.time_us == drop)
+    ok = [o for o in outs if o.t_us > drop]
+    assert all(o.status is Status.OK for o in ok)
+    for o in ok:
+        truth = turn.position(o.t0_us * 1e-6 + o.horizons_s)
+        assert np.max(np.abs(o.pred_ned_m - truth)) < 1e-3
+
+
+def test_cones_with_zero_step_collapse_onto_the_second_order_path() -> None:
+    turn = SteadyTurn()
+    p = Pipeline(replace(_params(turn), cones=ConeParams(load_factor_steps=(0.0, 1.0))))
+    o = [o for o in _run(p, samples(turn, 60.0, 1.0)) if o.status is Status.OK][-1]
+    h = o.horizons_s[:, None]
+    a_ned = turn.acceleration(np.array([o.t0_us * 1e-6]))[0]
+    second = o.pos_ned_m + h * o.vel_ned_mps + 0.5 * h * h * a_ned
+    assert np.max(np.abs(o.cones_ned_m[0] - second)) < 1e-3
+    assert np.max(np.abs(o.cones_ned_m[1, 0] - second)) > 1.0
+
+
+@pytest.mark.parametrize(("field", "value", "name"), [
+    ("intrinsics", "magic", "prediction.intrinsics"),
+    ("horizons_s", (), "prediction.horizons_s"),
+    ("horizons_s", (1.0, -2.0), "prediction.horizons_s"),
+    ("output_rate_hz", 0.0, "prediction.output_rate_hz"),
+    ("jerk_helix_mps3", 10.0, "jerk_helix_mps3"),
+])
+def test_bad_parameters_raise_value_errors_naming_the_key(field, value, name) -> None:
+    params = PipelineParams(prediction=replace(PredictionParams(), **{field: value}))
+    with pytest.raises(ValueError, match=name):
+        Pipeline(params)
+    with pytest.raises(ValueError, match="stale_after_s"):
+        Pipeline(PipelineParams(stale_after_s=0.0))
+    with pytest.raises(ValueError, match="n_max"):
+        Pipeline(PipelineParams(cones=ConeParams(n_max=0.5)))
+
+
+def test_gyro_torsion_beats_the_paper_torsion_with_sensor_noise() -> None:
+    """At the paper's noise levels (0.01 g, 0.1 deg/s) the gyro k2 scatters far less than
+    det(V, a, A)/|V x a|^2, whose agility vector carries d(a_acc)/dt and d2w x R_A."""
+    turn = SteadyTurn()
+    stream = samples(turn, 60.0, 4.0)
+    spread = {}
+    for mode in ("paper", "gyro"):
+        rng = np.random.default_rng(42)
+        noisy = [(k, ImuSample(s.time_us, s.accel_body_mps2 + rng.normal(0, 0.0981, 3),
+                               s.gyro_body_radps + rng.normal(0, 0.001745, 3)))
+                 if k == "imu" else (k, s) for k, s in stream]
+        outs = [o for o in _run(Pipeline(_params(turn, mode)), noisy) if o.status is Status.OK]
+        k2 = np.array([o.k2_per_m for o in outs])
+        spread[mode] = float(np.sqrt(np.mean((k2 - turn.k1_k2()[1]) ** 2)))
+        k1 = np.array([o.k1_per_m for o in outs])
+        assert np.sqrt(np.mean((k1 - turn.k1_k2()[0]) ** 2)) < 0.01 * turn.k1_k2()[0]
+    assert spread["gyro"] < 0.1 * spread["paper"]
+    assert spread["gyro"] < 0.1 * abs(turn.k1_k2()[1])
+
+
+def _noisy(stream: list, seed: int) -> list:
+    rng = np.random.default_rng(seed)
+    return [(k, ImuSample(s.time_us, s.accel_body_mps2 + rng.normal(0, 0.0981, 3),
+                          s.gyro_body_radps + rng.normal(0, 0.001745, 3)))
+            if k == "imu" else (k, s) for k, s in stream]
+
+
+def test_gyro_mode_beats_paper_mode_and_circular_continuation_in_a_noisy_steady_turn() -> None:
+    turn = SteadyTurn()
+    stream = _noisy(samples(turn, 60.0, 6.0), seed=7)
+    rms = {}
+    for mode in ("paper", "gyro"):
+        outs = [o for o in _run(Pipeline(_params(turn, mode)), stream)
+                if o.status is Status.OK and o.t0_us > 61_000_000]
+        err = np.array([np.linalg.norm(o.pred_ned_m - turn.position(
+            o.t0_us * 1e-6 + o.horizons_s), axis=1) for o in outs])
+        rms[mode] = np.sqrt(np.mean(err ** 2, axis=0))
+        circ = np.array([np.linalg.norm(o.baselines_ned_m["circular"] - turn.position(
+            o.t0_us * 1e-6 + o.horizons_s), axis=1) for o in outs])
+        rms["circular"] = np.sqrt(np.mean(circ ** 2, axis=0))
+        if mode == "gyro":  # the switch without d2w x R_A rarely leaves the helix
+            assert np.mean([o.kw for o in outs]) > 0.95
+    assert np.all(rms["gyro"] < rms["circular"])
+    assert np.all(rms["gyro"] < 0.5 * rms["paper"])
+    s = turn.speed_mps * np.asarray(PredictionParams().horizons_s)
+    assert np.all(rms["gyro"] < 1e-3 * s)  # 0.1 % of s at every horizon up to 600 m
+
+
+def test_gyro_mode_average_restarts_when_the_turn_changes() -> None:
+    first = SteadyTurn()
+    second = SteadyTurn(turn_rate_radps=math.radians(-8.0), climb_mps=0.0, t_ref_s=62.0)
+    stream = [(k, s) for k, s in samples(first, 60.0, 2.0)] + samples(second, 62.0, 2.0)
+    outs = [o for o in _run(Pipeline(_params(first)), stream) if o.status is Status.OK]
+    k1_old = first.k1_k2()[0]
+    late = [o for o in outs if o.t0_us >= 63_000_000]
+    assert late
+    k1, k2 = second.k1_k2()
+    assert abs(k1 - k1_old) > 0.4 * k1  # a stale average would be far off
+    for o in late:  # what is left is the smoother's own step response (e^-t/(L T))
+        assert o.k1_per_m == pytest.approx(k1, rel=1e-3)
+        assert o.k2_per_m == pytest.approx(k2, abs=1e-6)
+        truth = second.position(o.t0_us * 1e-6 + o.horizons_s)
+        assert np.max(np.abs(o.pred_ned_m - truth)) < 1.0

@@ -1,0 +1,138 @@
+"""An exact steady climbing (or descending, level) turn of a rigid body, for the pipeline.
+
+The c.g. flies a helix about a vertical axis at heading rate ``turn_rate_radps``
+(positive: right turn), horizontal speed ``speed_h_mps`` and climb rate
+``climb_mps``; the body keeps constant roll and pitch and turns with the path, so the
+body rates are constant and the specific force at an IMU offset from the c.g. is
+constant in body axes. Everything is analytic: position, velocity, acceleration,
+attitude, body rates and the IMU's specific force at any time. The tests in this file
+check the generator against itself (derivatives against finite differences).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.geometry.rotations import R_ned_from_body
+from companion.samples import AttitudeSample, ImuSample, PositionSample
+
+G = 9.80665
+
+
+@dataclass(frozen=True)
+class SteadyTurn:
+    turn_rate_radps: float = math.radians(14.5)
+    speed_h_mps: float = 120.0
+    climb_mps: float = 10.0
+    track0_rad: float = 0.3
+    alpha_rad: float = math.radians(3.0)
+    imu_offset_body_m: tuple[float, float, float] = (3.0, 0.0, 0.0)
+    pos0_ned_m: tuple[float, float, float] = (100.0, -50.0, -1000.0)
+    t_ref_s: float = 60.0  # time at which the track is track0 and the position pos0
+
+    @property
+    def speed_mps(self) -> float:
+        return math.hypot(self.speed_h_mps, self.climb_mps)
+
+    @property
+    def radius_m(self) -> float:
+        return self.speed_h_mps / abs(self.turn_rate_radps) if self.turn_rate_radps else math.inf
+
+    def position(self, t_s: np.ndarray) -> np.ndarray:
+        """c.g. NED position (N, 3)."""
+        tau = np.asarray(t_s, dtype=float) - self.t_ref_s
+        w, vh, chi0 = self.turn_rate_radps, self.speed_h_mps, self.track0_rad
+        if w == 0.0:
+            n = vh * math.cos(chi0) * tau
+            e = vh * math.sin(chi0) * tau
+        else:
+            n = vh / w * (np.sin(chi0 + w * tau) - math.sin(chi0))
+            e = vh / w * (math.cos(chi0) - np.cos(chi0 + w * tau))
+        d = -self.climb_mps * tau
+        return np.stack([n, e, d], axis=-1) + np.asarray(self.pos0_ned_m)
+
+    def velocity(self, t_s: np.ndarray) -> np.ndarray:
+        chi = self.track0_rad + self.turn_rate_radps * (np.asarray(t_s, float) - self.t_ref_s)
+        vh = self.speed_h_mps
+        return np.stack([vh * np.cos(chi), vh * np.sin(chi), np.full_like(chi, -self.climb_mps)],
+                        axis=-1)
+
+    def acceleration(self, t_s: np.ndarray) -> np.ndarray:
+        chi = self.track0_rad + self.turn_rate_radps * (np.asarray(t_s, float) - self.t_ref_s)
+        c = self.turn_rate_radps * self.speed_h_mps
+        return np.stack([-c * np.sin(chi), c * np.cos(chi), np.zeros_like(chi)], axis=-1)
+
+    def euler(self, t_s: np.ndarray) -> np.ndarray:
+        """Roll (bank of a coordinated turn), pitch (flight path + alpha), yaw (= track)."""
+        tau = np.asarray(t_s, dtype=float) - self.t_ref_s
+        gamma = math.atan2(self.climb_mps, self.speed_h_mps)
+        roll = math.atan2(self.turn_rate_radps * self.speed_h_mps, G)
+        yaw = (self.track0_rad + self.turn_rate_radps * tau + math.pi) % (2 * math.pi) - math.pi
+        return np.stack([np.full_like(tau, roll), np.full_like(tau, gamma + self.alpha_rad), yaw],
+                        axis=-1)
+
+    def gyro(self, t_s: np.ndarray) -> np.ndarray:
+        """Body rates (N, 3): the NED rotation (0, 0, psi') in body axes (constant)."""
+        R = R_ned_from_body(self.euler(t_s))
+        return np.einsum("nij,i->nj", R, np.array([0.0, 0.0, self.turn_rate_radps]))
+
+    def specific_force(self, t_s: np.ndarray) -> np.ndarray:
+        """IMU specific force (N, 3) body: a_G + w x (w x R_A) - L_BI g (dw = 0)."""
+        R = R_ned_from_body(self.euler(t_s))
+        a_b = np.einsum("nij,ni->nj", R, self.acceleration(t_s))
+        g_b = G * R[:, 2, :]
+        w = self.gyro(t_s)
+        ra = np.broadcast_to(np.asarray(self.imu_offset_body_m), w.shape)
+        return a_b + np.cross(w, np.cross(w, ra)) - g_b
+
+    def k1_k2(self) -> tuple[float, float]:
+        """Eq. 4 (signed for either turn direction): k1 = (1/rho)(1 - (h'/V)^2),
+        k2 = -sign(psi') h' sqrt(V^2 - h'^2)/(rho V^2)."""
+        V, hd, rho = self.speed_mps, self.climb_mps, self.radius_m
+        k1 = (1.0 - (hd / V) ** 2) / rho
+        k2 = -math.copysign(1.0, self.turn_rate_radps) * hd * math.sqrt(V * V - hd * hd) / (
+            rho * V * V)
+        return k1, k2
+
+
+def samples(turn: SteadyTurn, t_start_s: float, duration_s: float, imu_rate_hz: float = 200.0,
+            state_rate_hz: float = 50.0) -> list:
+    """Interleaved samples in time order: ('imu'|'att'|'pos', sample). State messages come
+    just before the IMU sample of the same time."""
+    n_imu = round(duration_s * imu_rate_hz)
+    t_imu_us = int(t_start_s * 1e6) + np.arange(n_imu) * round(1e6 / imu_rate_hz)
+    t = t_imu_us * 1e-6
+    f, w = turn.specific_force(t), turn.gyro(t)
+    step = round(imu_rate_hz / state_rate_hz)
+    eu, p, v = turn.euler(t), turn.position(t), turn.velocity(t)
+    out = []
+    for i in range(n_imu):
+        if i % step == 0:
+            out.append(("att", AttitudeSample(int(t_imu_us[i]), eu[i].copy())))
+            out.append(("pos", PositionSample(int(t_imu_us[i]), p[i].copy(), v[i].copy())))
+        out.append(("imu", ImuSample(int(t_imu_us[i]), f[i].copy(), w[i].copy())))
+    return out
+
+
+def test_generator_velocity_and_acceleration_are_derivatives_of_position() -> None:
+    turn = SteadyTurn()
+    t = np.linspace(55.0, 65.0, 11)
+    h = 1e-4
+    dp = (turn.position(t + h) - turn.position(t - h)) / (2 * h)
+    dv = (turn.velocity(t + h) - turn.velocity(t - h)) / (2 * h)
+    assert np.max(np.abs(dp - turn.velocity(t))) < 1e-5
+    assert np.max(np.abs(dv - turn.acceleration(t))) < 1e-6
+
+
+def test_generator_body_rates_match_the_attitude_rotation() -> None:
+    turn = SteadyTurn(turn_rate_radps=-0.2, climb_mps=-8.0)
+    t = np.array([60.0, 63.0])
+    h = 1e-5
+    R0, Rp, Rm = (R_ned_from_body(turn.euler(t + d)) for d in (0.0, h, -h))
+    dR = (Rp - Rm) / (2 * h)
+    W = np.einsum("nji,njk->nik", R0, dR)  # R^T R' = [w]x
+    w = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], axis=-1)
+    assert np.max(np.abs(w - turn.gyro(t))) < 1e-8
