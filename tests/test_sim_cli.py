@@ -1,0 +1,76 @@
+"""`sitl-replay simulate` from the command line: outputs, determinism, clear errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+CMD = [sys.executable, "-m", "sitl_replay.cli", "simulate"]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*CMD, *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    outs = []
+    for i, seed in enumerate(["5", "5", "6"]):
+        d = tmp_path_factory.mktemp(f"cli{i}")
+        proc = _run("--maneuver", "C", "--out", str(d), "--seed", seed, "--duration-s", "4")
+        assert proc.returncode == 0, proc.stderr
+        outs.append((d, proc))
+    return outs
+
+
+def test_simulate_writes_tlog_and_truth_and_prints_the_achieved_maneuver(two_runs) -> None:
+    d, proc = two_runs[0]
+    assert (d / "C.tlog").stat().st_size > 10_000
+    assert (d / "C.truth.csv").read_text().startswith("# maneuver: C\n")
+    assert "turn rate" in proc.stdout and "peak roll rate" in proc.stdout
+    assert "airspeed" in proc.stdout and "altitude" in proc.stdout
+    assert "JSBSim" not in proc.stdout  # its banner is silenced
+
+
+def test_same_seed_gives_identical_files_other_seed_other_noise(two_runs) -> None:
+    (d1, _), (d2, _), (d3, _) = two_runs
+    assert (d1 / "C.tlog").read_bytes() == (d2 / "C.tlog").read_bytes()
+    assert (d1 / "C.truth.csv").read_bytes() == (d2 / "C.truth.csv").read_bytes()
+    assert (d1 / "C.tlog").read_bytes() != (d3 / "C.tlog").read_bytes()
+    t1 = (d1 / "C.truth.csv").read_text().splitlines()
+    t3 = (d3 / "C.truth.csv").read_text().splitlines()
+    # the truth does not depend on the noise seed (only its seed line does)
+    assert [ln for ln in t1 if not ln.startswith("# seed")] == \
+        [ln for ln in t3 if not ln.startswith("# seed")]
+
+
+def test_unknown_maneuver_is_a_usage_error_without_traceback(tmp_path) -> None:
+    proc = _run("--maneuver", "Q", "--out", str(tmp_path))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "unknown maneuver 'Q'" in proc.stderr and "climbing_turn" in proc.stderr
+
+
+def test_unwritable_output_directory_is_a_clear_error(tmp_path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    proc = _run("--maneuver", "C", "--out", str(blocker / "sub"))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "cannot write to output directory" in proc.stderr
+
+
+def test_inconsistent_rates_are_a_usage_error(tmp_path) -> None:
+    proc = _run("--maneuver", "C", "--out", str(tmp_path), "--sim-rate-hz", "500")
+    assert proc.returncode == 2 and "multiple" in proc.stderr
+
+
+def test_list_names_every_maneuver() -> None:
+    proc = _run("--list")
+    assert proc.returncode == 0
+    for name in ["A", "B", "C", "climbing_turn", "descending_turn", "straight"]:
+        assert any(line.split()[0] == name for line in proc.stdout.splitlines())
