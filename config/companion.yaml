@@ -30,6 +30,30 @@ link:
   # An input stream older than this is stale: the pipeline stops predicting and
   # resets when it comes back. (0, 10] s. Default 0.5.
   stale_after_s: 0.5
+  # More than this without a HIGHRES_IMU sample is a gap: the pipeline resets and
+  # settles again. Shorter gaps are bridged (the lost samples are counted).
+  # (0, 10] s. Default 0.1.
+  max_gap_s: 0.1
+  # Largest stamp jitter of HIGHRES_IMU time_usec to tolerate: a stamp later than the
+  # clock by more counts as lost samples, one earlier than the previous sample by more
+  # as time going backwards (a reboot: reset). Keep it below half the IMU period for
+  # lost samples to be told from jitter. [0, 0.1] s. Default 0.002.
+  max_jitter_s: 0.002
+  # Replace the HIGHRES_IMU stamps by a regularised uniform sample clock (an
+  # alpha-beta loop on the stamps), so send-time stamp jitter reaches neither the
+  # interpolation at t0 nor the output ticks. true/false. Default true.
+  regularise_imu_clock: true
+  # Phase gain of that loop per sample (its frequency gain follows): smaller
+  # filters more jitter and follows clock drift more slowly. (0, 1). Default 0.01.
+  clock_alpha: 0.01
+  # How often the daemon logs its counters and sends sd_notify STATUS. [0.1, 3600] s. Default 10.
+  status_interval_s: 10.0
+  # Ask the autopilot (MAV_CMD_SET_MESSAGE_INTERVAL, every 5 s while its HEARTBEAT is
+  # heard and HIGHRES_IMU arrives below 90 % of imu.rate_hz) for HIGHRES_IMU at
+  # imu.rate_hz and ATTITUDE and LOCAL_POSITION_NED at state_rate_hz. true/false. Default true.
+  request_streams: true
+  # Rate asked for ATTITUDE and LOCAL_POSITION_NED. [1, 200] Hz. Default 50.
+  state_rate_hz: 50.0
 
 imu:
   # IMU (accelerometer) position relative to the c.g. in body FRD axes, metres
@@ -37,6 +61,13 @@ imu:
   offset_body_m: [0.0, 0.0, 0.0]
   # Nominal HIGHRES_IMU rate in Hz: the smoother's sample time is 1/rate. [20, 2000]. Default 200.
   rate_hz: 200.0
+  # HIGHRES_IMU id (instance) to use when the autopilot sends several IMUs. 0..255. Default 0.
+  instance_id: 0
+  # Readings beyond these are rejected as implausible and counted.
+  # Specific force per axis, [10, 2000] m/s^2, default 160 (about 16 g);
+  # angular rate per axis, [1, 100] rad/s, default 35 (2000 deg/s).
+  max_accel_mps2: 160.0
+  max_gyro_radps: 35.0
 
 smoother:
   # Signal smoother and derivative estimator (paper Sec. II). Accelerometers use
@@ -48,8 +79,8 @@ smoother:
   # Process-noise spectral density q of the (m+1)-th derivative (the paper's
   # sigma_w), from `companion tune`. Accelerometer in (m/s^2)^2 / s^5, gyro in
   # (rad/s)^2 / s^7. > 0.
-  accel_q: 2000.0
-  gyro_q: 50000.0
+  accel_q: 201200.0
+  gyro_q: 184500.0
   # Smoother lag L in samples; null takes L = int(1/|ln lambda_max|) of the gyro
   # filter (the paper's rule, L = 12 at 200 Hz). Integer [0, 200] or null. Default null.
   lag_samples: null
@@ -97,6 +128,74 @@ terrain:
   # [lat_deg, lon_deg, alt_msl_m], or null to wait for GPS_GLOBAL_ORIGIN.
   origin: null
 
+gpws:
+  # Ground-proximity alerting (companion.terrain) against the terrain of section
+  # "terrain", in the NED frame of GPS_GLOBAL_ORIGIN (or terrain.origin). Look-aheads
+  # follow the maneuver state K_W of the blend: T = K_W T_steady + (1 - K_W) T_transient.
+  # Check the predicted path against the terrain and alert. true/false. Default true.
+  enabled: true
+  # Alert when the predicted path comes closer than this to the terrain. [0, 2000] m. Default 30.
+  clearance_buffer_m: 30.0
+  # Caution look-ahead in steady flight / in transients. [0.5, 300] s. Defaults 22 and 15.
+  caution_lookahead_steady_s: 22.0
+  caution_lookahead_transient_s: 15.0
+  # Warning look-ahead, at most the caution one. [0.5, 300] s. Defaults 15 and 12.
+  warning_lookahead_steady_s: 15.0
+  warning_lookahead_transient_s: 12.0
+  # Time step of the predicted path and of the escape paths. [0.01, 2] s. Default 0.25.
+  path_dt_s: 0.25
+  # Pilot/autopilot delay before an escape starts. [0, 10] s. Default 1.
+  reaction_delay_s: 1.0
+  # Escape pull load factor. [1.05, 15]. Default 4.
+  n_max: 4.0
+  # Load-factor rise rate at the start of the pull. [0.1, 100] 1/s. Default 5.
+  load_onset_per_s: 5.0
+  # Escape roll-rate limit. [1, 720] deg/s. Default 60.
+  roll_rate_dps: 60.0
+  # Bank of the climbing-turn escapes. [0, 85] deg. Default 45.
+  bank_limit_deg: 45.0
+  # The escape pull stops at this climb angle. [1, 80] deg. Default 20.
+  escape_climb_deg: 20.0
+  # Each escape is checked this long after it starts. [0.5, 120] s. Default 10.
+  escape_duration_s: 10.0
+  # Latest escape start delay searched, and its step. [0, 300] s, default 15; [0.05, 10] s, default 1.
+  escape_search_s: 15.0
+  escape_delay_step_s: 1.0
+  # WARNING when the last escape is this close or gone. [0, 60] s. Default 2.
+  escape_margin_s: 2.0
+  # An alert level holds at least alert_hold_s and lowers only after its cause has been
+  # absent alert_clear_s. [0, 60] s each. Defaults 3 and 2.
+  alert_hold_s: 3.0
+  alert_clear_s: 2.0
+  # Reactive envelopes: mode 1 (descent rate) and mode 2 (terrain closure rate). Default true.
+  mode1_enabled: true
+  mode2_enabled: true
+  # Scale of the mode 1/2 envelopes' heights and speeds. [0.01, 10]. Default 1.
+  envelope_scale: 1.0
+  # A mode 2 caution becomes a warning after this long inside. [0, 60] s. Default 2.
+  mode2_pull_up_after_s: 2.0
+  # Upper limit of the mode 2 envelope (times envelope_scale) while a prediction is
+  # checked against the terrain: 0 uses mode 2 only when there is no prediction (the
+  # closure rate comes from the same terrain model); >= 747 the full envelope always.
+  # [0, 2000] m. Default 0.
+  mode2_top_with_prediction_m: 0.0
+
+alerts:
+  # Send ground-proximity alerts as STATUSTEXT, on change only. true/false. Default true.
+  # Severities (QGroundControl reads aloud every STATUSTEXT of severity NOTICE or
+  # higher, and pops up those of ERROR or higher as critical vehicle messages):
+  # caution -> MAV_SEVERITY_WARNING (spoken, listed in orange);
+  # warning -> MAV_SEVERITY_CRITICAL (spoken and popped up).
+  statustext: true
+  # The same alert is not sent again within this time (IMU clock). [0, 3600] s. Default 7.
+  repeat_s: 7.0
+  # Texts (at most 50 characters; QGroundControl speaks them).
+  caution_text: "TERRAIN"
+  warning_text: "PULL UP"
+  # Also send COLLISION (msg 247) with the time to breach and the clearance while an
+  # alert is active, at most 1 Hz. true/false. Default true.
+  collision: true
+
 output:
   # Prediction log (JSON lines), or null for none. Default null.
   predictions_path: null
@@ -106,3 +205,11 @@ output:
   rotate_keep: 5
   # Write the cone edge paths into the prediction log (large). Default false.
   log_cones: false
+  # The daemon writes the log in whole lines at least this often (and at exit);
+  # 0 writes every line at once. [0, 60] s. Default 1. Replay writes in large blocks.
+  flush_interval_s: 1.0
+
+logging:
+  # Log level on stderr (the journal under systemd): "debug", "info", "warning",
+  # "error". Default "info".
+  level: "info"

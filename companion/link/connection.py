@@ -1,0 +1,77 @@
+"""Open a MAVLink link from a pymavlink ``mavutil`` URL; raw bytes in and out.
+
+Accepted: ``udpin:HOST:PORT`` (``udp:`` is the same), ``udpout:HOST:PORT``,
+``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, a serial device ``/dev/ttyX[,BAUD]`` (pyserial).
+A UDP listen address without a host (``udpin::14550``, ``udpin:14550``) listens on
+127.0.0.1: nothing is exposed beyond the machine unless the config names an address.
+The framing and decoding are ours (``companion.link.decode``), so only the transport
+of pymavlink is used; .tlog files are read by ``companion replay``.
+"""
+
+from __future__ import annotations
+
+import socket
+
+from pymavlink import mavutil
+
+from companion.link.mav import mavlink  # noqa: F401  (MAVLINK20 before mavutil)
+from companion.link.url import LinkError, LinkUrl, parse_url
+
+__all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
+
+class Link:
+    """An open link: ``fileno()`` for select, ``read()`` (non-blocking, b"" when
+    nothing is waiting), ``write(packet)``, ``close()``."""
+
+    def __init__(self, url: LinkUrl, *, source_system: int, source_component: int) -> None:
+        self.url = url
+        kwargs = {"source_system": source_system, "source_component": source_component,
+                  "dialect": "common"}
+        try:
+            if url.scheme == "serial":
+                self._conn = mavutil.mavlink_connection(url.target, baud=url.baud, **kwargs)
+            else:
+                self._conn = mavutil.mavlink_connection(str(url), **kwargs)
+        except (OSError, ValueError) as exc:
+            raise OSError(f"{url}: cannot open: {exc}") from exc
+        except Exception as exc:  # pymavlink raises plain Exception for some failures
+            raise OSError(f"{url}: cannot open: {exc}") from exc
+        port = getattr(self._conn, "port", None)
+        if isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM:
+            try:
+                port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+            except OSError:
+                pass
+        self.is_listener = url.scheme in ("udpin", "tcpin")
+
+    def fileno(self) -> int:
+        return self._conn.fd
+
+    def read(self) -> bytes:
+        data = self._conn.recv(65536) if self.url.scheme != "udpin" else self._conn.recv()
+        if not data:
+            return b""
+        return data if isinstance(data, bytes) else bytes(data, "latin-1") \
+            if isinstance(data, str) else bytes(data)
+
+    @property
+    def has_peer(self) -> bool:
+        """False while a UDP listener has heard nobody (it has no one to send to)."""
+        clients = getattr(self._conn, "clients", None)
+        return True if clients is None or self.url.scheme != "udpin" else bool(clients)
+
+    def write(self, packet: bytes) -> None:
+        try:
+            self._conn.write(packet)
+        except OSError:
+            pass  # a link without a peer (yet): the next write tries again
+
+    def close(self) -> None:
+        try:
+            self._conn.close()
+        except OSError:
+            pass
+
+
+def open_link(url: str, *, source_system: int, source_component: int) -> Link:
+    return Link(parse_url(url), source_system=source_system, source_component=source_component)

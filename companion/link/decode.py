@@ -1,0 +1,435 @@
+"""MAVLink frames in, validated raw readings out, with counters of what was rejected.
+
+Two framers share one decoder, so the daemon and the replay see the same values:
+``StreamFramer`` splits a byte stream (UDP datagrams, serial, TCP) into frames;
+``iter_tlog`` walks a .tlog (8-byte big-endian UNIX µs stamp + raw packet per record).
+Both check the CRC (with the message's CRC_EXTRA) of every message they hand on.
+
+``Decoder.decode`` unpacks the few messages the service reads with precomputed
+``struct`` layouts (pymavlink's wire order), keeps only the configured vehicle, and
+rejects a message whose fields are not finite or out of range: the message is dropped
+whole and ``counters["MSG.field"]`` counts why. Nothing here raises for bad data.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from companion.link.mav import mavlink
+
+try:  # a C CRC; the pure-Python table below gives the same numbers, slower
+    from fastcrc.crc16 import mcrf4xx as _fast_crc
+except ImportError:  # pragma: no cover - depends on the environment
+    _fast_crc = None
+
+
+def _make_crc_table() -> list[int]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
+        table.append(crc)
+    return table
+
+
+_CRC_TABLE = _make_crc_table()
+
+
+def crc16_mcrf4xx(data: bytes | memoryview, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX (X.25) of ``data``, MAVLink's checksum."""
+    if _fast_crc is not None:
+        return _fast_crc(bytes(data), crc)
+    table = _CRC_TABLE
+    for b in bytes(data):
+        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
+    return crc
+
+
+_BYTE = [bytes((b,)) for b in range(256)]
+
+
+def _crc_with_extra(buf: bytes, start: int, end: int, extra: int) -> int:
+    """CRC of buf[start:end] followed by the message's CRC_EXTRA byte."""
+    if _fast_crc is not None:
+        return _fast_crc(_BYTE[extra], _fast_crc(buf[start:end], 0xFFFF))
+    return crc16_mcrf4xx(_BYTE[extra], crc16_mcrf4xx(buf[start:end]))
+
+
+MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+MSG_HIGHRES_IMU = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
+MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+MSG_ATTITUDE_QUATERNION = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+MSG_LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+MSG_GPS_GLOBAL_ORIGIN = mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+
+# CRC_EXTRA of every message the dialect knows (frames of others cannot be checked).
+CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in mavlink.mavlink_map.items()}
+# The messages the decoder reads: msgid -> (unpacker, full payload length).
+_LAYOUT: dict[int, tuple[struct.Struct, int]] = {
+    mid: (mavlink.mavlink_map[mid].unpacker, mavlink.mavlink_map[mid].unpacker.size)
+    for mid in (MSG_HEARTBEAT, MSG_HIGHRES_IMU, MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION,
+                MSG_LOCAL_POSITION_NED, MSG_GPS_GLOBAL_ORIGIN)
+}
+WANTED: frozenset[int] = frozenset(_LAYOUT)
+
+HIGHRES_IMU_ACC_GYRO_BITS = 0x3F  # HIGHRES_IMU_UPDATED_{X,Y,Z}ACC | {X,Y,Z}GYRO
+
+
+def _wire_index(msgid: int, name: str) -> int:
+    return mavlink.mavlink_map[msgid].ordered_fieldnames.index(name)
+
+
+class FrameCounters:
+    """What the framers saw: accepted frames, CRC failures, bytes skipped to resync."""
+
+    __slots__ = ("bad_crc", "frames", "signed", "skipped_bytes", "unchecked")
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.bad_crc = 0
+        self.skipped_bytes = 0
+        self.unchecked = 0  # frames of message ids the dialect does not know
+        self.signed = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {name: getattr(self, name) for name in self.__slots__}
+
+
+class Frame(NamedTuple):
+    msgid: int
+    sysid: int
+    compid: int
+    payload: bytes
+
+
+def _frame_at(buf: bytes, i: int, n: int, counters: FrameCounters,
+              check_all: bool) -> tuple[int, Frame | None]:
+    """Try to read one frame starting at ``buf[i]`` (a magic byte).
+
+    Returns (length consumed or 0 if the frame is incomplete, frame or None if it is
+    not valid/not checkable). A CRC failure consumes one byte so the caller resyncs."""
+    magic = buf[i]
+    if magic == 0xFD:
+        if i + 10 > n:
+            return 0, None
+        plen = buf[i + 1]
+        incompat = buf[i + 2]
+        total = 12 + plen + (13 if incompat & 0x01 else 0)
+        if i + total > n:
+            return 0, None
+        msgid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+        hdr = 10
+        sysid, compid = buf[i + 5], buf[i + 6]
+    else:  # 0xFE, MAVLink 1
+        if i + 6 > n:
+            return 0, None
+        plen = buf[i + 1]
+        total = 8 + plen
+        incompat = 0
+        if i + total > n:
+            return 0, None
+        msgid = buf[i + 5]
+        hdr = 6
+        sysid, compid = buf[i + 3], buf[i + 4]
+    extra = CRC_EXTRA.get(msgid)
+    if extra is None:
+        counters.unchecked += 1
+        return total, None
+    if check_all or msgid in WANTED:
+        end = i + hdr + plen
+        crc = buf[end] | (buf[end + 1] << 8)
+        if _crc_with_extra(buf, i + 1, end, extra) != crc:
+            counters.bad_crc += 1
+            return -1, None
+    if incompat & 0x01:
+        counters.signed += 1
+    counters.frames += 1
+    return total, Frame(msgid, sysid, compid, buf[i + hdr:i + hdr + plen])
+
+
+class StreamFramer:
+    """Frames from a byte stream; keeps an incomplete tail for the next ``feed``."""
+
+    def __init__(self) -> None:
+        self.counters = FrameCounters()
+        self._tail = b""
+
+    def feed(self, data: bytes) -> list[Frame]:
+        buf = self._tail + data if self._tail else bytes(data)
+        n = len(buf)
+        i = 0
+        out: list[Frame] = []
+        counters = self.counters
+        while i < n:
+            b = buf[i]
+            if b != 0xFD and b != 0xFE:
+                j = _next_magic(buf, i + 1)
+                counters.skipped_bytes += j - i
+                i = j
+                continue
+            used, frame = _frame_at(buf, i, n, counters, check_all=True)
+            if used == 0:
+                break
+            if used < 0:
+                counters.skipped_bytes += 1
+                i += 1
+                continue
+            i += used
+            if frame is not None:
+                out.append(frame)
+        self._tail = buf[i:] if i < n else b""
+        if len(self._tail) > 300:  # no frame is that long: garbage
+            counters.skipped_bytes += len(self._tail)
+            self._tail = b""
+        return out
+
+    def reset(self) -> None:
+        self._tail = b""
+
+
+def _next_magic(buf: bytes, start: int) -> int:
+    a = buf.find(b"\xfd", start)
+    b = buf.find(b"\xfe", start)
+    if a < 0:
+        return b if b >= 0 else len(buf)
+    return a if b < 0 or a < b else b
+
+
+def iter_tlog(data: bytes, counters: FrameCounters | None = None
+              ) -> Iterator[tuple[int, Frame]]:
+    """(stamp UNIX µs, frame) for every valid frame of a tlog held in memory.
+
+    A record whose packet fails its CRC or is cut short is skipped; the walk resyncs on
+    the next position where a stamp is followed by a magic byte."""
+    counters = counters if counters is not None else FrameCounters()
+    n = len(data)
+    i = 0
+    unpack_stamp = struct.Struct(">Q").unpack_from
+    while i + 9 <= n:
+        magic = data[i + 8]
+        if magic == 0xFD or magic == 0xFE:
+            used, frame = _frame_at(data, i + 8, n, counters, check_all=False)
+            if used > 0:
+                if frame is not None:
+                    yield unpack_stamp(data, i)[0], frame
+                i += 8 + used
+                continue
+            if used == 0:  # cut short at the end of the file
+                counters.skipped_bytes += n - i
+                return
+        counters.skipped_bytes += 1
+        i += 1
+
+
+# --- decoded readings ---------------------------------------------------------------
+
+
+class RawImu(NamedTuple):
+    time_usec: int
+    accel_body_mps2: tuple[float, float, float]
+    gyro_body_radps: tuple[float, float, float]
+
+
+class RawAttitude(NamedTuple):
+    time_boot_ms: int
+    euler_rad: tuple[float, float, float]  # roll, pitch, yaw (yaw wrapped to [-pi, pi])
+
+
+class RawPosition(NamedTuple):
+    time_boot_ms: int
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_mps: tuple[float, float, float]
+
+
+class RawOrigin(NamedTuple):
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+
+
+class RawHeartbeat(NamedTuple):
+    mav_type: int
+    autopilot: int
+    system_status: int
+
+
+@dataclass(frozen=True, slots=True)
+class DecodeLimits:
+    """Physical plausibility bounds; a reading outside them is rejected (config ``imu``)."""
+
+    max_accel_mps2: float = 160.0
+    max_gyro_radps: float = 35.0
+    max_pos_m: float = 1.0e7
+    max_vel_mps: float = 1500.0
+    imu_instance: int = 0
+
+
+_ATT_TOL_RAD = 1e-3
+
+
+def _euler_from_quaternion(w: float, x: float, y: float, z: float
+                           ) -> tuple[float, float, float]:
+    """3-2-1 Euler angles (roll, pitch, yaw) of the NED-to-body rotation q = (w, x, y, z)."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = 2.0 * (w * y - z * x)
+    pitch = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class Decoder:
+    """Validated readings of the configured vehicle's messages.
+
+    ``decode`` returns a ``RawImu``, ``RawAttitude``, ``RawPosition``, ``RawOrigin`` or
+    ``RawHeartbeat``, or None (not ours, not read, or rejected: see ``counters``)."""
+
+    def __init__(self, system_id: int, component_id: int,
+                 limits: DecodeLimits | None = None) -> None:
+        if not 1 <= system_id <= 255:
+            raise ValueError(f"system_id must be within [1, 255], got {system_id}")
+        if not 0 <= component_id <= 255:
+            raise ValueError(f"component_id must be within [0, 255], got {component_id}")
+        self.system_id = system_id
+        self.component_id = component_id
+        self.limits = limits or DecodeLimits()
+        self._amax = self.limits.max_accel_mps2
+        self._gmax = self.limits.max_gyro_radps
+        self.counters: Counter[str] = Counter()
+        self.accepted: Counter[str] = Counter()
+        self._use_quaternion = True  # until an ATTITUDE arrives
+        self._imu_instance_index = _wire_index(MSG_HIGHRES_IMU, "id")
+        self._imu_fields_index = _wire_index(MSG_HIGHRES_IMU, "fields_updated")
+        self._handlers = {
+            MSG_HIGHRES_IMU: self._imu,
+            MSG_ATTITUDE: self._attitude,
+            MSG_ATTITUDE_QUATERNION: self._attitude_quaternion,
+            MSG_LOCAL_POSITION_NED: self._position,
+            MSG_GPS_GLOBAL_ORIGIN: self._origin,
+            MSG_HEARTBEAT: self._heartbeat,
+        }
+
+    def reset(self) -> None:
+        self._use_quaternion = True
+
+    def decode(self, frame: Frame):
+        handler = self._handlers.get(frame.msgid)
+        if handler is None:
+            return None
+        if frame.sysid != self.system_id or (
+                self.component_id and frame.compid != self.component_id):
+            self.counters["other_vehicle"] += 1
+            return None
+        unpacker, size = _LAYOUT[frame.msgid]
+        payload = frame.payload
+        if len(payload) < size:  # MAVLink 2 trims trailing zero bytes
+            payload = payload + bytes(size - len(payload))
+        elif len(payload) > size:
+            payload = payload[:size]
+        return handler(unpacker.unpack(payload))
+
+    def _reject(self, key: str) -> None:
+        self.counters[key] += 1
+
+    def _imu(self, f: tuple):
+        if f[self._imu_instance_index] != self.limits.imu_instance:
+            self.counters["HIGHRES_IMU.id"] += 1
+            return None
+        if f[self._imu_fields_index] & HIGHRES_IMU_ACC_GYRO_BITS != HIGHRES_IMU_ACC_GYRO_BITS:
+            self._reject("HIGHRES_IMU.fields_updated")
+            return None
+        t, ax, ay, az, gx, gy, gz = f[0], f[1], f[2], f[3], f[4], f[5], f[6]
+        amax = self._amax
+        gmax = self._gmax
+        # NaN fails every comparison, so "not (|v| <= max)" rejects NaN and Inf too.
+        if not (-amax <= ax <= amax and -amax <= ay <= amax and -amax <= az <= amax
+                and -gmax <= gx <= gmax and -gmax <= gy <= gmax and -gmax <= gz <= gmax):
+            for name, v, lim in (("xacc", ax, amax), ("yacc", ay, amax), ("zacc", az, amax),
+                                 ("xgyro", gx, gmax), ("ygyro", gy, gmax), ("zgyro", gz, gmax)):
+                if not -lim <= v <= lim:
+                    self._reject("HIGHRES_IMU." + name)
+                    return None
+        if t == 0:
+            self._reject("HIGHRES_IMU.time_usec")
+            return None
+        self.accepted["HIGHRES_IMU"] += 1
+        return RawImu(t, (ax, ay, az), (gx, gy, gz))
+
+    def _attitude(self, f: tuple):
+        ms, roll, pitch, yaw, p, q, r = f
+        pi = math.pi
+        if not -pi - _ATT_TOL_RAD <= roll <= pi + _ATT_TOL_RAD:
+            self._reject("ATTITUDE.roll")
+            return None
+        if not -pi / 2 - _ATT_TOL_RAD <= pitch <= pi / 2 + _ATT_TOL_RAD:
+            self._reject("ATTITUDE.pitch")
+            return None
+        if not -2 * pi <= yaw <= 2 * pi:
+            self._reject("ATTITUDE.yaw")
+            return None
+        gmax = self.limits.max_gyro_radps
+        for name, v in (("rollspeed", p), ("pitchspeed", q), ("yawspeed", r)):
+            if not -gmax <= v <= gmax:
+                self._reject("ATTITUDE." + name)
+                return None
+        self._use_quaternion = False
+        self.accepted["ATTITUDE"] += 1
+        if yaw > pi or yaw < -pi:
+            yaw = math.remainder(yaw, 2 * pi)
+        return RawAttitude(ms, (roll, pitch, yaw))
+
+    def _attitude_quaternion(self, f: tuple):
+        if not self._use_quaternion:  # ATTITUDE is there: one attitude stream only
+            self.counters["ATTITUDE_QUATERNION.superseded"] += 1
+            return None
+        ms, w, x, y, z = f[0], f[1], f[2], f[3], f[4]
+        norm2 = w * w + x * x + y * y + z * z
+        if not 0.81 <= norm2 <= 1.21:  # also rejects NaN, Inf
+            self._reject("ATTITUDE_QUATERNION.q")
+            return None
+        gmax = self.limits.max_gyro_radps
+        for name, v in (("rollspeed", f[5]), ("pitchspeed", f[6]), ("yawspeed", f[7])):
+            if not -gmax <= v <= gmax:
+                self._reject("ATTITUDE_QUATERNION." + name)
+                return None
+        k = 1.0 / math.sqrt(norm2)
+        self.accepted["ATTITUDE_QUATERNION"] += 1
+        return RawAttitude(ms, _euler_from_quaternion(w * k, x * k, y * k, z * k))
+
+    def _position(self, f: tuple):
+        ms, x, y, z, vx, vy, vz = f
+        pmax = self.limits.max_pos_m
+        vmax = self.limits.max_vel_mps
+        for name, v, lim in (("x", x, pmax), ("y", y, pmax), ("z", z, pmax),
+                             ("vx", vx, vmax), ("vy", vy, vmax), ("vz", vz, vmax)):
+            if not -lim <= v <= lim:
+                self._reject("LOCAL_POSITION_NED." + name)
+                return None
+        self.accepted["LOCAL_POSITION_NED"] += 1
+        return RawPosition(ms, (x, y, z), (vx, vy, vz))
+
+    def _origin(self, f: tuple):
+        fields = dict(zip(mavlink.mavlink_map[MSG_GPS_GLOBAL_ORIGIN].ordered_fieldnames, f,
+                          strict=True))
+        lat, lon, alt = fields["latitude"], fields["longitude"], fields["altitude"]
+        if not -900_000_000 <= lat <= 900_000_000:
+            self._reject("GPS_GLOBAL_ORIGIN.latitude")
+            return None
+        if not -1_800_000_000 <= lon <= 1_800_000_000:
+            self._reject("GPS_GLOBAL_ORIGIN.longitude")
+            return None
+        if not -1_000_000 <= alt <= 100_000_000:
+            self._reject("GPS_GLOBAL_ORIGIN.altitude")
+            return None
+        self.accepted["GPS_GLOBAL_ORIGIN"] += 1
+        return RawOrigin(lat * 1e-7, lon * 1e-7, alt * 1e-3)
+
+    def _heartbeat(self, f: tuple):
+        fields = dict(zip(mavlink.mavlink_map[MSG_HEARTBEAT].ordered_fieldnames, f, strict=True))
+        self.accepted["HEARTBEAT"] += 1
+        return RawHeartbeat(fields["type"], fields["autopilot"], fields["system_status"])

@@ -1,0 +1,110 @@
+"""Outputs as MAVLink 2 packets: predicted path, alerts, heartbeat, collision report.
+
+The predicted path goes out as TRAJECTORY_REPRESENTATION_WAYPOINTS (msg 332), the only
+standard message that carries up to 5 future positions and velocities in the local
+frame. It is marked deprecated in the MAVLink spec since 2025-03 (no replacement yet);
+the choice of message lives here only, so a successor changes this file and nothing
+else. Unused points and fields are NaN, as the spec asks; ``time_usec`` is t0 on the
+autopilot's IMU time base; ``valid_points`` is 0 when the prediction is not usable
+(its status is not OK), so a consumer sees "no prediction" rather than stale points.
+
+Alert severities, chosen for QGroundControl (it reads aloud every STATUSTEXT of
+severity NOTICE or higher and pops up those of ERROR or higher as critical vehicle
+messages): caution -> MAV_SEVERITY_WARNING (listed in orange and spoken), warning ->
+MAV_SEVERITY_CRITICAL (spoken and popped up). Service notes ("predicting", "reset")
+go out as MAV_SEVERITY_INFO: listed, not spoken.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.link.mav import mavlink
+from companion.samples import Alert, Prediction, Status
+
+MAX_WAYPOINTS = 5
+NAN = float("nan")
+UINT16_MAX = 0xFFFF
+
+SEVERITY = {
+    Alert.NONE: mavlink.MAV_SEVERITY_INFO,
+    Alert.CAUTION: mavlink.MAV_SEVERITY_WARNING,
+    Alert.WARNING: mavlink.MAV_SEVERITY_CRITICAL,
+}
+
+STATUSTEXT_LEN = 50
+SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
+
+
+class Encoder:
+    """Packs our messages as system ``system_id``, component ``component_id``
+    (MAV_COMP_ID_ONBOARD_COMPUTER by default); one sequence counter for all."""
+
+    def __init__(self, system_id: int, component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+                 ) -> None:
+        if not 1 <= system_id <= 255:
+            raise ValueError(f"system_id must be within [1, 255], got {system_id}")
+        if not 1 <= component_id <= 255:
+            raise ValueError(f"component_id must be within [1, 255], got {component_id}")
+        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._nan5 = [NAN] * MAX_WAYPOINTS
+
+    def trajectory(self, pred: Prediction) -> bytes:
+        """TRAJECTORY_REPRESENTATION_WAYPOINTS of the blended prediction (NED, m, m/s)."""
+        nan5 = self._nan5
+        if pred.status is not Status.OK:
+            msg = mavlink.MAVLink_trajectory_representation_waypoints_message(
+                int(pred.t0_us), 0, nan5, nan5, nan5, nan5, nan5, nan5, nan5, nan5, nan5,
+                nan5, nan5, [UINT16_MAX] * MAX_WAYPOINTS)
+            return msg.pack(self._mav)
+        pos = np.asarray(pred.pred_ned_m)[:MAX_WAYPOINTS]
+        vel = np.asarray(pred.pred_vel_ned_mps)[:MAX_WAYPOINTS]
+        n = pos.shape[0]
+        pad = [NAN] * (MAX_WAYPOINTS - n)
+        cols = [pos[:, 0].tolist() + pad, pos[:, 1].tolist() + pad, pos[:, 2].tolist() + pad,
+                vel[:, 0].tolist() + pad, vel[:, 1].tolist() + pad, vel[:, 2].tolist() + pad]
+        yaw = [math.atan2(v[1], v[0]) for v in vel.tolist()] + pad  # course over ground
+        msg = mavlink.MAVLink_trajectory_representation_waypoints_message(
+            int(pred.t0_us), n, *cols, nan5, nan5, nan5, yaw, nan5,
+            [UINT16_MAX] * MAX_WAYPOINTS)
+        return msg.pack(self._mav)
+
+    def statustext(self, severity: int, text: str) -> bytes:
+        raw = text.encode()[:STATUSTEXT_LEN]
+        return mavlink.MAVLink_statustext_message(severity, raw, 0, 0).pack(self._mav)
+
+    def alert_text(self, alert: Alert, text: str) -> bytes:
+        return self.statustext(SEVERITY[alert], text)
+
+    def heartbeat(self, system_status: int) -> bytes:
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+            system_status, 3).pack(self._mav)
+
+    def set_message_interval(self, target_system: int, target_component: int, msgid: int,
+                             rate_hz: float) -> bytes:
+        """COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL: ask for ``msgid`` at ``rate_hz``."""
+        return mavlink.MAVLink_command_long_message(
+            target_system, target_component, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            float(msgid), 1e6 / rate_hz, 0, 0, 0, 0, 0).pack(self._mav)
+
+    def collision(self, alert: Alert, time_to_breach_s: float | None,
+                  min_clearance_m: float | None) -> bytes:
+        """COLLISION with the terrain: threat level from the alert, action REPORT."""
+        threat = {Alert.NONE: mavlink.MAV_COLLISION_THREAT_LEVEL_NONE,
+                  Alert.CAUTION: mavlink.MAV_COLLISION_THREAT_LEVEL_LOW,
+                  Alert.WARNING: mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH}[alert]
+        ttb = NAN if time_to_breach_s is None else float(time_to_breach_s)
+        clr = NAN if min_clearance_m is None else float(min_clearance_m)
+        return mavlink.MAVLink_collision_message(
+            mavlink.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT, 0,
+            mavlink.MAV_COLLISION_ACTION_REPORT, threat, ttb, clr, NAN).pack(self._mav)
+
+
+# System status of our HEARTBEAT.
+STATE_STANDBY = mavlink.MAV_STATE_STANDBY  # settling, waiting for inputs
+STATE_ACTIVE = mavlink.MAV_STATE_ACTIVE  # predicting
+STATE_CRITICAL = mavlink.MAV_STATE_CRITICAL  # inputs stale or bad: degraded
+STATE_POWEROFF = mavlink.MAV_STATE_POWEROFF  # stopping

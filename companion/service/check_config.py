@@ -1,0 +1,29 @@
+"""Validate a config file: print OK and the effective values, or every error (exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from companion.service.config import ConfigError, load_config
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config", metavar="FILE", nargs="?", default=None,
+                        help="config file (YAML); without it, the embedded defaults")
+    parser.add_argument("--quiet", action="store_true", help="print only OK or the errors")
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        config = load_config(args.config)
+    except ConfigError as exc:
+        for line in exc.errors:
+            print(line, file=sys.stderr)
+        print(f"{len(exc.errors)} error{'s' if len(exc.errors) != 1 else ''}", file=sys.stderr)
+        return 2
+    print(f"{config.source}: OK")
+    if not args.quiet:
+        print("# effective configuration (defaults overlaid with the file)")
+        print(config.effective_yaml(), end="")
+    return 0

@@ -1,0 +1,473 @@
+"""The strict config loader: one YAML file read over the embedded defaults.
+
+The defaults are ``companion/data/companion.yaml`` (the documented sample,
+``config/companion.yaml`` in the source tree). A user file only needs the keys it
+changes. Every problem is collected, then reported at once, one line each, as
+``FILE: section.key: must be within [a, b] s, got c``; unknown keys get a did-you-mean.
+``load_config`` raises ``ConfigError`` (a ValueError) carrying all of them; the
+command-line entry points print them and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib.resources
+import itertools
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from companion.params import ConeParams, PipelineParams, PredictionParams, SmootherParams
+
+SCHEMA_VERSION = 1
+MAX_HORIZONS = 5  # TRAJECTORY_REPRESENTATION_WAYPOINTS carries 5 points
+
+
+class ConfigError(ValueError):
+    """A config that cannot be used; ``errors`` holds every problem, one line each."""
+
+    def __init__(self, errors: list[str]) -> None:
+        super().__init__("\n".join(errors))
+        self.errors = list(errors)
+
+
+@dataclass(frozen=True)
+class Field:
+    """One config key: its type and allowed values.
+
+    kind: "int", "float", "bool", "str", "floats" (list of numbers), "choice".
+    ``lo``/``hi`` bound numbers (each list element for "floats"); ``lo_open``/``hi_open``
+    make the bound exclusive. ``length`` bounds a list's length; ``shape`` fixes it."""
+
+    kind: str
+    lo: float | None = None
+    hi: float | None = None
+    unit: str = ""
+    lo_open: bool = False
+    hi_open: bool = False
+    nullable: bool = False
+    length: tuple[int, int] | None = None
+    choices: tuple[str, ...] = ()
+
+
+def _f(lo=None, hi=None, unit="", **kw) -> Field:
+    return Field("float", lo, hi, unit, **kw)
+
+
+def _i(lo=None, hi=None, unit="", **kw) -> Field:
+    return Field("int", lo, hi, unit, **kw)
+
+
+SCHEMA: dict[str, dict[str, Field] | Field] = {
+    "schema_version": _i(1, 1),
+    "vehicle": {
+        "system_id": _i(1, 255),
+        "component_id": _i(0, 255),
+    },
+    "link": {
+        "url": Field("str"),
+        "component_id": _i(1, 255),
+        "heartbeat_rate_hz": _f(0, 10, "Hz", lo_open=True),
+        "stale_after_s": _f(0, 10, "s", lo_open=True),
+        "max_gap_s": _f(0, 10, "s", lo_open=True),
+        "max_jitter_s": _f(0, 0.1, "s"),
+        "regularise_imu_clock": Field("bool"),
+        "clock_alpha": _f(0, 1, lo_open=True, hi_open=True),
+        "status_interval_s": _f(0.1, 3600, "s"),
+        "request_streams": Field("bool"),
+        "state_rate_hz": _f(1, 200, "Hz"),
+    },
+    "imu": {
+        "offset_body_m": Field("floats", -50, 50, "m", length=(3, 3)),
+        "rate_hz": _f(20, 2000, "Hz"),
+        "instance_id": _i(0, 255),
+        "max_accel_mps2": _f(10, 2000, "m/s^2"),
+        "max_gyro_radps": _f(1, 100, "rad/s"),
+    },
+    "smoother": {
+        "accel_noise_mps2": _f(0, 10, "m/s^2", lo_open=True),
+        "gyro_noise_radps": _f(0, 1, "rad/s", lo_open=True),
+        "accel_q": _f(0, 1e15, lo_open=True),
+        "gyro_q": _f(0, 1e15, lo_open=True),
+        "lag_samples": _i(0, 200, nullable=True),
+    },
+    "prediction": {
+        "horizons_s": Field("floats", 0, 60, "s", lo_open=True, length=(1, MAX_HORIZONS)),
+        "output_rate_hz": _f(0, 50, "Hz", lo_open=True),
+        "intrinsics": Field("choice", choices=("paper", "gyro")),
+        "jerk_helix_mps3": _f(0, 1000, "m/s^3"),
+        "jerk_series_mps3": _f(0, 1000, "m/s^3"),
+        "min_speed_mps": _f(0, 100, "m/s"),
+        "straight_accel_mps2": _f(0, 10, "m/s^2"),
+    },
+    "cones": {
+        "load_factor_steps": Field("floats", 0, 10, lo_open=True, length=(0, 8)),
+        "n_max": _f(1, 15),
+    },
+    "terrain": {
+        "source": Field("choice", choices=("flat", "srtm", "grid")),
+        "elevation_msl_m": _f(-500, 9000, "m"),
+        "srtm_dir": Field("str", nullable=True),
+        "grid_file": Field("str", nullable=True),
+        "origin": Field("floats", length=(3, 3), nullable=True),
+    },
+    "gpws": {
+        "enabled": Field("bool"),
+        "clearance_buffer_m": _f(0, 2000, "m"),
+        "caution_lookahead_steady_s": _f(0.5, 300, "s"),
+        "caution_lookahead_transient_s": _f(0.5, 300, "s"),
+        "warning_lookahead_steady_s": _f(0.5, 300, "s"),
+        "warning_lookahead_transient_s": _f(0.5, 300, "s"),
+        "path_dt_s": _f(0.01, 2, "s"),
+        "reaction_delay_s": _f(0, 10, "s"),
+        "n_max": _f(1.05, 15),
+        "load_onset_per_s": _f(0.1, 100, "1/s"),
+        "roll_rate_dps": _f(1, 720, "deg/s"),
+        "bank_limit_deg": _f(0, 85, "deg"),
+        "escape_climb_deg": _f(1, 80, "deg"),
+        "escape_duration_s": _f(0.5, 120, "s"),
+        "escape_search_s": _f(0, 300, "s"),
+        "escape_delay_step_s": _f(0.05, 10, "s"),
+        "escape_margin_s": _f(0, 60, "s"),
+        "alert_hold_s": _f(0, 60, "s"),
+        "alert_clear_s": _f(0, 60, "s"),
+        "mode1_enabled": Field("bool"),
+        "mode2_enabled": Field("bool"),
+        "envelope_scale": _f(0.01, 10),
+        "mode2_pull_up_after_s": _f(0, 60, "s"),
+        "mode2_top_with_prediction_m": _f(0, 2000, "m"),
+    },
+    "alerts": {
+        "statustext": Field("bool"),
+        "repeat_s": _f(0, 3600, "s"),
+        "caution_text": Field("str"),
+        "warning_text": Field("str"),
+        "collision": Field("bool"),
+    },
+    "output": {
+        "predictions_path": Field("str", nullable=True),
+        "rotate_mib": _f(1, 10000, "MiB"),
+        "rotate_keep": _i(1, 100),
+        "log_cones": Field("bool"),
+        "flush_interval_s": _f(0, 60, "s"),
+    },
+    "logging": {
+        "level": Field("choice", choices=("debug", "info", "warning", "error")),
+    },
+}
+
+
+def _type_name(value: Any) -> str:
+    return "null" if value is None else type(value).__name__
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}" if isinstance(x, float) else str(x)
+
+
+def _range_text(spec: Field) -> str:
+    lo = "-inf" if spec.lo is None else _fmt(spec.lo)
+    hi = "inf" if spec.hi is None else _fmt(spec.hi)
+    left = "(" if spec.lo_open or spec.lo is None else "["
+    right = ")" if spec.hi_open or spec.hi is None else "]"
+    unit = f" {spec.unit}" if spec.unit else ""
+    return f"{left}{lo}, {hi}{right}{unit}"
+
+
+def _in_range(spec: Field, x: float) -> bool:
+    if not math.isfinite(x):
+        return False
+    if spec.lo is not None and (x <= spec.lo if spec.lo_open else x < spec.lo):
+        return False
+    return not (spec.hi is not None and (x >= spec.hi if spec.hi_open else x > spec.hi))
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _check(spec: Field, value: Any) -> str | None:
+    """None if ``value`` fits ``spec``, else the message (after 'key: ')."""
+    if value is None:
+        return None if spec.nullable else f"must not be null ({_expected(spec)})"
+    if spec.kind == "bool":
+        return None if isinstance(value, bool) else \
+            f"must be true or false, got {value!r} ({_type_name(value)})"
+    if spec.kind == "str":
+        if not isinstance(value, str) or not value:
+            return f"must be a non-empty string, got {value!r} ({_type_name(value)})"
+        return None
+    if spec.kind == "choice":
+        if value not in spec.choices:
+            options = ", ".join(f'"{c}"' for c in spec.choices)
+            hint = _did_you_mean(str(value), spec.choices)
+            return f"must be one of {options}, got {value!r}{hint}"
+        return None
+    if spec.kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                return f"must be an integer {_range_text(spec)}, got {value!r} " \
+                       f"({_type_name(value)})"
+        if not _in_range(spec, value):
+            return f"must be within {_range_text(spec)}, got {value}"
+        return None
+    if spec.kind == "float":
+        if not _is_number(value):
+            return f"must be a number, got {value!r} ({_type_name(value)})"
+        if not _in_range(spec, float(value)):
+            return f"must be within {_range_text(spec)}, got {_fmt(value)}"
+        return None
+    if spec.kind == "floats":
+        if not isinstance(value, list):
+            return f"must be a list of numbers, got {value!r} ({_type_name(value)})"
+        lo_n, hi_n = spec.length or (0, 10**9)
+        if not lo_n <= len(value) <= hi_n:
+            want = f"{lo_n}" if lo_n == hi_n else f"{lo_n} to {hi_n}"
+            return f"must have {want} elements, got {len(value)}"
+        for i, v in enumerate(value):
+            if not _is_number(v):
+                return f"element {i} must be a number, got {v!r} ({_type_name(v)})"
+            if (spec.lo is not None or spec.hi is not None) and not _in_range(spec, float(v)):
+                return f"element {i} must be within {_range_text(spec)}, got {_fmt(v)}"
+        return None
+    raise AssertionError(spec.kind)  # pragma: no cover
+
+
+def _expected(spec: Field) -> str:
+    return {"bool": "true or false", "str": "a string", "choice": "one of " +
+            ", ".join(spec.choices), "int": "an integer", "float": "a number",
+            "floats": "a list of numbers"}[spec.kind]
+
+
+def _did_you_mean(word: str, options) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _read_yaml(text: str, name: str) -> tuple[dict | None, list[str]]:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        where = ""
+        mark = getattr(exc, "problem_mark", None)
+        if mark is not None:
+            where = f" (line {mark.line + 1}, column {mark.column + 1})"
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        return None, [f"{name}: not valid YAML{where}: {problem}"]
+    if data is None:
+        return {}, []
+    if not isinstance(data, dict):
+        return None, [f"{name}: must be a mapping of sections, got {_type_name(data)}"]
+    return data, []
+
+
+def default_text() -> str:
+    """The embedded default config (the documented sample)."""
+    return importlib.resources.files("companion").joinpath("data/companion.yaml").read_text()
+
+
+def _merge_and_check(base: dict, user: Mapping, name: str) -> list[str]:
+    """Overlay ``user`` on ``base`` in place, checking every key of ``user``."""
+    errors: list[str] = []
+    for section, value in user.items():
+        if section not in SCHEMA:
+            hint = _did_you_mean(str(section), SCHEMA)
+            errors.append(f"{name}: {section}: unknown section{hint}")
+            continue
+        spec = SCHEMA[section]
+        if isinstance(spec, Field):
+            msg = _check(spec, value)
+            if msg:
+                errors.append(f"{name}: {section}: {msg}")
+            else:
+                base[section] = value
+            continue
+        if value is None:
+            continue  # an empty section keeps the defaults
+        if not isinstance(value, dict):
+            errors.append(f"{name}: {section}: must be a mapping of keys, got "
+                          f"{_type_name(value)}")
+            continue
+        for key, v in value.items():
+            if key not in spec:
+                close = difflib.get_close_matches(str(key), list(spec), n=1, cutoff=0.6)
+                if not close:  # a key put in the wrong section?
+                    for other, ospec in SCHEMA.items():
+                        if isinstance(ospec, dict) and key in ospec:
+                            close = [f"{other}.{key}"]
+                            break
+                else:
+                    close = [f"{section}.{close[0]}"]
+                hint = f" (did you mean {close[0]}?)" if close else ""
+                errors.append(f"{name}: {section}.{key}: unknown key{hint}")
+                continue
+            msg = _check(spec[key], v)
+            if msg:
+                errors.append(f"{name}: {section}.{key}: {msg}")
+            else:
+                base.setdefault(section, {})[key] = v
+    return errors
+
+
+def _cross_checks(v: dict, name: str, url_name: str | None = None) -> list[str]:
+    errors = []
+    p = v["prediction"]
+    if not p["jerk_helix_mps3"] < p["jerk_series_mps3"]:
+        errors.append(f"{name}: prediction.jerk_helix_mps3: must be below "
+                      f"prediction.jerk_series_mps3 ({_fmt(p['jerk_series_mps3'])} m/s^3), "
+                      f"got {_fmt(p['jerk_helix_mps3'])}")
+    h = p["horizons_s"]
+    if any(b <= a for a, b in itertools.pairwise(h)):
+        errors.append(f"{name}: prediction.horizons_s: must be increasing, got {h}")
+    t = v["terrain"]
+    if t["source"] == "srtm" and not t["srtm_dir"]:
+        errors.append(f"{name}: terrain.srtm_dir: required when terrain.source is \"srtm\"")
+    if t["source"] == "grid" and not t["grid_file"]:
+        errors.append(f"{name}: terrain.grid_file: required when terrain.source is \"grid\"")
+    o = t["origin"]
+    if o is not None:
+        if not -90 <= o[0] <= 90:
+            errors.append(f"{name}: terrain.origin: latitude must be within [-90, 90] deg, "
+                          f"got {_fmt(o[0])}")
+        if not -180 <= o[1] <= 180:
+            errors.append(f"{name}: terrain.origin: longitude must be within [-180, 180] deg, "
+                          f"got {_fmt(o[1])}")
+        if not -500 <= o[2] <= 20000:
+            errors.append(f"{name}: terrain.origin: altitude must be within [-500, 20000] m, "
+                          f"got {_fmt(o[2])}")
+    for key in ("caution_text", "warning_text"):
+        if len(v["alerts"][key].encode()) > 50:
+            errors.append(f"{name}: alerts.{key}: must be at most 50 bytes (STATUSTEXT), "
+                          f"got {len(v['alerts'][key].encode())}")
+    from companion.link.url import LinkError, parse_url
+
+    try:
+        parse_url(v["link"]["url"])
+    except LinkError as exc:
+        errors.append(f"{url_name or name}: link.url: {exc}")
+    g = v["gpws"]
+    for kind in ("steady", "transient"):
+        if g[f"warning_lookahead_{kind}_s"] > g[f"caution_lookahead_{kind}_s"]:
+            errors.append(f"{name}: gpws.warning_lookahead_{kind}_s: must not exceed "
+                          f"gpws.caution_lookahead_{kind}_s "
+                          f"({_fmt(g[f'caution_lookahead_{kind}_s'])} s), "
+                          f"got {_fmt(g[f'warning_lookahead_{kind}_s'])}")
+    sm = v["smoother"]
+    if sm["lag_samples"] is not None and sm["lag_samples"] * 1.0 / v["imu"]["rate_hz"] > 1.0:
+        errors.append(f"{name}: smoother.lag_samples: must be at most 1 s of samples "
+                      f"({int(v['imu']['rate_hz'])}), got {sm['lag_samples']}")
+    return errors
+
+
+@dataclass(frozen=True)
+class Config:
+    """A valid configuration: ``values`` (section -> key -> value) and where it came from."""
+
+    values: dict[str, Any]
+    source: str
+
+    def __getitem__(self, section: str) -> Any:
+        return self.values[section]
+
+    def pipeline_params(self) -> PipelineParams:
+        """The core's parameters (SI), built from the ``imu``, ``smoother``,
+        ``prediction``, ``cones`` and ``link`` sections."""
+        v = self.values
+        sm, pr, co, imu = v["smoother"], v["prediction"], v["cones"], v["imu"]
+        return PipelineParams(
+            imu_offset_body_m=tuple(float(x) for x in imu["offset_body_m"]),
+            stale_after_s=float(v["link"]["stale_after_s"]),
+            smoother=SmootherParams(
+                imu_rate_hz=float(imu["rate_hz"]),
+                accel_noise_mps2=float(sm["accel_noise_mps2"]),
+                gyro_noise_radps=float(sm["gyro_noise_radps"]),
+                accel_q=float(sm["accel_q"]),
+                gyro_q=float(sm["gyro_q"]),
+                lag_samples=None if sm["lag_samples"] is None else int(sm["lag_samples"]),
+            ),
+            prediction=PredictionParams(
+                horizons_s=tuple(float(h) for h in pr["horizons_s"]),
+                output_rate_hz=float(pr["output_rate_hz"]),
+                intrinsics=str(pr["intrinsics"]),
+                jerk_helix_mps3=float(pr["jerk_helix_mps3"]),
+                jerk_series_mps3=float(pr["jerk_series_mps3"]),
+                min_speed_mps=float(pr["min_speed_mps"]),
+                straight_accel_mps2=float(pr["straight_accel_mps2"]),
+            ),
+            cones=ConeParams(
+                load_factor_steps=tuple(float(x) for x in co["load_factor_steps"]),
+                n_max=float(co["n_max"]),
+            ),
+            gpws=self.gpws_params(),
+        )
+
+    def gpws_params(self):
+        """``companion.terrain.GpwsParams`` from the ``gpws`` section (degrees -> rad)."""
+        from companion.terrain.params import GpwsParams
+
+        g = dict(self.values["gpws"])
+        kw = {k: (bool(x) if isinstance(x, bool) else float(x)) for k, x in g.items()
+              if not k.endswith(("_deg", "_dps")) and k != "enabled"}
+        kw["roll_rate_radps"] = math.radians(float(g["roll_rate_dps"]))
+        kw["bank_limit_rad"] = math.radians(float(g["bank_limit_deg"]))
+        kw["escape_climb_rad"] = math.radians(float(g["escape_climb_deg"]))
+        return GpwsParams(**kw)
+
+    def effective_yaml(self) -> str:
+        """The values as YAML: sections as blocks, lists inline."""
+        return yaml.dump(self.values, Dumper=_Dumper, sort_keys=False, default_flow_style=False)
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+_Dumper.add_representer(
+    list, lambda d, v: d.represent_sequence("tag:yaml.org,2002:seq", v, flow_style=True))
+
+
+def _defaults() -> dict:
+    data, errors = _read_yaml(default_text(), "companion/data/companion.yaml")
+    if errors or data is None:  # pragma: no cover - the shipped file is tested
+        raise ConfigError(errors)
+    return data
+
+
+def load_config(path: str | Path | None = None, *, text: str | None = None,
+                overrides: Mapping[str, Mapping[str, Any]] | None = None) -> Config:
+    """Defaults, then the file at ``path`` (or ``text``), then ``overrides``; all checked.
+
+    Raises ConfigError with every problem found."""
+    values = _defaults()
+    defaults_errors = _merge_and_check({}, values, "companion/data/companion.yaml")
+    if defaults_errors:  # pragma: no cover - the shipped file is tested
+        raise ConfigError(defaults_errors)
+    name = "<defaults>"
+    errors: list[str] = []
+    if path is not None or text is not None:
+        name = str(path) if path is not None else "<config>"
+        if text is None:
+            try:
+                text = Path(path).read_text()
+            except OSError as exc:
+                raise ConfigError([f"{name}: cannot read: {exc.strerror or exc}"]) from None
+        user, errors = _read_yaml(text, name)
+        if user is not None:
+            errors += _merge_and_check(values, user, name)
+            if "schema_version" not in user:
+                errors.append(f"{name}: schema_version: missing (this program reads "
+                              f"schema_version: {SCHEMA_VERSION})")
+    if overrides:
+        errors += _merge_and_check(values, overrides, "--option")
+    if not errors:
+        url_from_option = bool(overrides) and "url" in (overrides.get("link") or {})
+        errors += _cross_checks(values, name, "--link" if url_from_option else None)
+    if errors:
+        raise ConfigError(errors)
+    return Config(values, name)

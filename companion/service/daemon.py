@@ -1,0 +1,333 @@
+"""Run the service on a MAVLink link (the systemd unit's ExecStart).
+
+Reads HIGHRES_IMU, ATTITUDE(_QUATERNION), LOCAL_POSITION_NED and GPS_GLOBAL_ORIGIN of
+the configured vehicle; answers with TRAJECTORY_REPRESENTATION_WAYPOINTS at the output
+rate, STATUSTEXT on alert changes and HEARTBEAT; writes the prediction log.
+
+Lifecycle: READY=1 once the config is valid and the link open; WATCHDOG=1 from the main
+loop only; STATUS=... with the link state and rates; SIGTERM/SIGINT: STOPPING=1, log
+flushed, exit 0 within a second; SIGHUP: reload the config (a bad one is rejected with
+a log line and the old one kept). Exit status: 0 stopped, 1 link or runtime failure
+(systemd restarts), 2 bad usage or config (systemd does not restart).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import logging
+import select
+import signal
+import socket
+import sys
+import time
+
+from companion.service.config import Config, ConfigError, load_config
+from companion.service.logsetup import setup_logging
+
+log = logging.getLogger("companion")
+
+MAX_SELECT_S = 0.1  # upper bound of a loop pass without input: SIGTERM to exit well < 1 s
+STATUS_NOTIFY_S = 2.0
+REQUEST_EVERY_S = 5.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", default=None,
+                        help="config file (YAML), read over the embedded defaults "
+                             "(under systemd: /etc/companion/companion.yaml)")
+    parser.add_argument("--link", metavar="URL", default=None,
+                        help="MAVLink link, overrides link.url (udpin:127.0.0.1:14550, "
+                             "udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyAMA0,921600)")
+    parser.add_argument("--predictions", metavar="OUT.jsonl", default=None,
+                        help="prediction log, overrides output.predictions_path")
+
+
+def _load(path: str | None, args: argparse.Namespace) -> Config:
+    overrides: dict = {}
+    if args.link:
+        overrides["link"] = {"url": args.link}
+    if args.predictions:
+        overrides["output"] = {"predictions_path": args.predictions}
+    return load_config(path, overrides=overrides or None)
+
+
+def _open_predlog(config: Config):
+    from companion.service.predlog import PredictionLog
+
+    out = config["output"]
+    if not out["predictions_path"]:
+        return None
+    return PredictionLog(out["predictions_path"], rotate_bytes=int(out["rotate_mib"] * (1 << 20)),
+                         keep=int(out["rotate_keep"]), log_cones=bool(out["log_cones"]),
+                         flush_interval_s=float(out["flush_interval_s"]))
+
+
+class Daemon:
+    """The main loop around one Engine; see the module docstring."""
+
+    def __init__(self, config: Config, args: argparse.Namespace) -> None:
+        from companion.link.connection import open_link
+        from companion.link.decode import StreamFramer
+        from companion.service.engine import Engine
+        from companion.service.sdnotify import Notifier
+
+        self.args = args
+        self.config = config
+        self.notifier = Notifier()
+        v = config.values
+        self.link = open_link(v["link"]["url"], source_system=v["vehicle"]["system_id"],
+                              source_component=v["link"]["component_id"])
+        self.framer = StreamFramer()
+        self.predlog = _open_predlog(config)
+        self.engine = Engine(config, predlog=self.predlog)
+        self._Engine = Engine
+        self._stop = False
+        self._reload = False
+        self._errors = 0
+        self._requested = 0
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+
+    # --- signals ------------------------------------------------------------------
+
+    def _on_signal(self, signum, _frame) -> None:
+        if signum == signal.SIGHUP:
+            self._reload = True
+        else:
+            self._stop = True
+
+    def install_signals(self) -> None:
+        signal.set_wakeup_fd(self._wake_w.fileno(), warn_on_full_buffer=False)
+        for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(s, self._on_signal)
+
+    # --- reload -------------------------------------------------------------------
+
+    def reload(self) -> None:
+        self.notifier.notify(RELOADING=1, MONOTONIC_USEC=time.monotonic_ns() // 1000)
+        path = self.args.config
+        try:
+            new = _load(path, self.args)
+        except ConfigError as exc:
+            for line in exc.errors:
+                log.error("reload: %s", line)
+            log.error("reload rejected (%d error%s): keeping the running config",
+                      len(exc.errors), "s" if len(exc.errors) != 1 else "")
+            self.notifier.ready(self.status_text())
+            return
+        old = self.config
+        if new["link"]["url"] != old["link"]["url"]:
+            log.warning("reload: link.url changed to %s: takes effect at the next restart",
+                        new["link"]["url"])
+        if new["vehicle"]["system_id"] != old["vehicle"]["system_id"]:
+            log.warning("reload: vehicle.system_id changes our own HEARTBEAT system id only "
+                        "at the next restart")
+        try:
+            engine = self._Engine(new)
+        except ValueError as exc:  # TerrainFileError: a DEM that cannot be read
+            log.error("reload: %s", exc)
+            log.error("reload rejected: keeping the running config")
+            self.notifier.ready(self.status_text())
+            return
+        if new["output"] != old["output"]:
+            if self.predlog is not None:
+                self.predlog.close()
+            self.predlog = _open_predlog(new)
+        engine.predlog = self.predlog
+        setup_logging(new["logging"]["level"])
+        self.engine = engine
+        self.config = new
+        log.info("reload: config %s applied (pipeline restarted)", path or "<defaults>")
+        self.notifier.ready(self.status_text())
+
+    # --- status -------------------------------------------------------------------
+
+    def status_text(self) -> str:
+        e = self.engine
+        c = e.counters()
+        rejected = sum(c["rejected"].values())
+        state = "waiting for the vehicle" if e.last_imu_rx_us is None else \
+            f"prediction {e.last_status.value if e.last_status else 'none'}"
+        return (f"link {self.link.url}: {state}; imu {self._imu_rate:.1f} Hz, "
+                f"out {self._out_rate:.1f} Hz; predictions {c['predictions']}, "
+                f"resets {sum(c['resets'].values())}, rejected {rejected}, "
+                f"bad frames {self.framer.counters.bad_crc}")
+
+    # --- main loop ----------------------------------------------------------------
+
+    def run(self) -> int:
+        v = self.config.values
+        hb_interval = 1.0 / float(v["link"]["heartbeat_rate_hz"])
+        wd_interval = self.notifier.watchdog_interval_s
+        status_interval = float(v["link"]["status_interval_s"])
+        now = time.monotonic()
+        next_hb = now
+        next_wd = now if wd_interval else float("inf")
+        next_notify = now + min(STATUS_NOTIFY_S, status_interval)
+        next_log = now + status_interval
+        next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
+        self._imu_rate = self._out_rate = 0.0
+        rate_t, rate_imu, rate_out = now, 0, 0
+        link = self.link
+        link_fd = link.fileno()
+        wake = self._wake_r
+        self.notifier.ready(self.status_text())
+        log.info("ready: link %s, system %d component %d", link.url, v["vehicle"]["system_id"],
+                 v["link"]["component_id"])
+        while not self._stop:
+            now = time.monotonic()
+            timeout = min(next_hb, next_wd, next_notify, next_log) - now
+            timeout = 0.0 if timeout < 0 else min(timeout, MAX_SELECT_S)
+            try:
+                readable, _, _ = select.select([link_fd, wake], [], [], timeout)
+            except InterruptedError:
+                readable = []
+            if wake in readable:
+                try:
+                    while wake.recv(64):
+                        pass
+                except BlockingIOError:
+                    pass
+            if link_fd in readable:
+                self._read_link()
+            if self._reload:
+                self._reload = False
+                self.reload()
+            now = time.monotonic()
+            now_us = time.monotonic_ns() // 1000
+            if now >= next_hb:
+                if link.has_peer:
+                    link.write(self.engine.heartbeat(now_us))
+                next_hb += hb_interval
+                if next_hb < now:
+                    next_hb = now + hb_interval
+            if now >= next_request:
+                self._request_streams()
+                next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
+            if now >= next_wd:
+                self.notifier.watchdog()
+                next_wd = now + wd_interval
+            if self.predlog is not None:
+                self.predlog.maybe_flush(now)
+            if now >= next_notify or now >= next_log:
+                c = self.engine
+                imu = c.decoder.accepted["HIGHRES_IMU"]
+                out = c.predictions
+                dt = now - rate_t
+                if dt > 0:
+                    self._imu_rate = (imu - rate_imu) / dt if imu >= rate_imu else 0.0
+                    self._out_rate = (out - rate_out) / dt if out >= rate_out else 0.0
+                rate_t, rate_imu, rate_out = now, imu, out
+                text = self.status_text()
+                if now >= next_notify:
+                    self.notifier.status(text)
+                    next_notify = now + min(STATUS_NOTIFY_S, status_interval)
+                if now >= next_log:
+                    log.info("status: %s", text)
+                    counters = c.counters()
+                    if counters["rejected"]:
+                        log.info("rejected: %s", counters["rejected"])
+                    next_log = now + status_interval
+        next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
+        return self.shutdown()
+
+    def _request_streams(self) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for our inputs while the IMU stream is short."""
+        v = self.config.values
+        hb = self.engine.vehicle_heartbeat
+        rate = float(v["imu"]["rate_hz"])
+        if not v["link"]["request_streams"] or hb is None or self._imu_rate >= 0.9 * rate:
+            return
+        from companion.link.decode import (
+            MSG_ATTITUDE,
+            MSG_HIGHRES_IMU,
+            MSG_LOCAL_POSITION_NED,
+        )
+
+        if not self._requested:
+            log.info("HIGHRES_IMU at %.1f Hz: asking the autopilot for %g Hz IMU and %g Hz "
+                     "attitude/position", self._imu_rate, rate, v["link"]["state_rate_hz"])
+        self._requested += 1
+        sysid, compid = v["vehicle"]["system_id"], v["vehicle"]["component_id"]
+        enc = self.engine.encoder
+        for msgid, hz in ((MSG_HIGHRES_IMU, rate),
+                          (MSG_ATTITUDE, v["link"]["state_rate_hz"]),
+                          (MSG_LOCAL_POSITION_NED, v["link"]["state_rate_hz"])):
+            self.link.write(enc.set_message_interval(sysid, compid, msgid, float(hz)))
+
+    def _read_link(self) -> None:
+        link, framer = self.link, self.framer
+        for _ in range(256):  # bounded, so heartbeats and signals are served
+            try:
+                data = link.read()
+            except OSError as exc:
+                log.warning("link read failed: %s", exc)
+                return
+            if not data:
+                return
+            rx_us = time.monotonic_ns() // 1000
+            engine = self.engine
+            for frame in framer.feed(data):
+                try:
+                    engine.handle(frame, rx_us)
+                except Exception:  # the core must not raise on data; if it does, survive
+                    self._errors += 1
+                    if self._errors <= 5 or self._errors % 1000 == 0:
+                        log.exception("error #%d handling message %d: pipeline reset",
+                                      self._errors, frame.msgid)
+                    engine._reset("internal error", "error")
+            if engine.out:
+                for pkt in engine.drain():
+                    link.write(pkt)
+            engine.write_log()
+
+    def shutdown(self) -> int:
+        self.notifier.stopping()
+        log.info("stopping: %s", self.status_text())
+        if self.predlog is not None:
+            self.predlog.close()
+        try:
+            from companion.link.encode import STATE_POWEROFF
+
+            if self.link.has_peer:
+                self.link.write(self.engine.encoder.heartbeat(STATE_POWEROFF))
+        except OSError:
+            pass
+        self.link.close()
+        self.notifier.close()
+        signal.set_wakeup_fd(-1)
+        return 0
+
+
+def main(args: argparse.Namespace) -> int:
+    setup_logging("info")
+    try:
+        config = _load(args.config, args)
+    except ConfigError as exc:
+        for line in exc.errors:
+            print(line, file=sys.stderr)
+        return 2
+    setup_logging(config["logging"]["level"])
+    from companion.link.connection import LinkError
+    from companion.service.terrain_files import TerrainFileError
+
+    try:
+        daemon = Daemon(config, args)
+    except (LinkError, TerrainFileError) as exc:
+        log.error("%s", exc)
+        return 2
+    except OSError as exc:
+        log.error("%s", exc)
+        return 1
+    daemon.install_signals()
+    gc.collect()
+    gc.freeze()  # the start-up objects never need collecting: shorter GC pauses
+    try:
+        return daemon.run()
+    except Exception:
+        log.exception("fatal error in the main loop")
+        if daemon.predlog is not None:
+            daemon.predlog.close()
+        return 1

@@ -1,0 +1,321 @@
+"""One path from MAVLink frames to outputs, shared by ``companion run`` and ``replay``.
+
+``Engine.handle(frame, rx_us)`` decodes and validates a frame, maps its time onto the
+IMU time base, feeds the pipeline, and for each Prediction queues the MAVLink outputs
+(``engine.out``: packed packets, taken with ``drain()``) and the predictions for the log
+(written by ``write_log()``, so the caller can send the packets first). Resets (clock jumps,
+reboots, gaps, stale inputs) go through ``_reset`` with a log line. Nothing here reads
+a clock: ``rx_us`` (receive time, the tlog stamp in replay) is passed in, so a replay
+is deterministic and gives what the live daemon gave for the same messages.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from companion.link.decode import (
+    DecodeLimits,
+    Decoder,
+    Frame,
+    RawAttitude,
+    RawHeartbeat,
+    RawImu,
+    RawOrigin,
+    RawPosition,
+)
+from companion.link.encode import (
+    SEVERITY_INFO,
+    STATE_ACTIVE,
+    STATE_CRITICAL,
+    STATE_STANDBY,
+    Encoder,
+)
+from companion.link.timebase import BootClockMap, ClockEvent, ImuClock
+from companion.samples import Alert, AttitudeSample, ImuSample, PositionSample, Status
+from companion.service.config import Config
+from companion.service.predlog import PredictionLog
+
+log = logging.getLogger("companion")
+
+_COLLISION_INTERVAL_US = 1_000_000
+
+
+def make_terrain(config: Config):
+    """The terrain of config section ``terrain`` seen from ``terrain.origin`` (or no origin
+    until GPS_GLOBAL_ORIGIN), or None when ``gpws.enabled`` is false. Raises
+    ``TerrainFileError`` (a ValueError naming the file and the key) for bad files."""
+    if not config["gpws"]["enabled"]:
+        return None
+    from companion.service.terrain_files import load_terrain_model
+    from companion.terrain.ned import NedTerrain
+
+    t = config["terrain"]
+    model = load_terrain_model(t["source"], float(t["elevation_msl_m"]), t["srtm_dir"],
+                               t["grid_file"])
+    origin = tuple(float(x) for x in t["origin"]) if t["origin"] else None
+    return NedTerrain(model, origin)
+
+
+def make_pipeline(config: Config):
+    """The core pipeline for ``config`` (imported here: the shell's only link to it)."""
+    from companion.pipeline import Pipeline
+
+    return Pipeline(config.pipeline_params(), make_terrain(config))
+
+
+class Engine:
+    """Decode -> time base -> pipeline -> outputs. See the module docstring."""
+
+    def __init__(self, config: Config, *, predlog: PredictionLog | None = None,
+                 pipeline: Any = None, outputs: bool = True) -> None:
+        self.config = config
+        v = config.values
+        imu, link = v["imu"], v["link"]
+        self.decoder = Decoder(
+            v["vehicle"]["system_id"], v["vehicle"]["component_id"],
+            DecodeLimits(max_accel_mps2=float(imu["max_accel_mps2"]),
+                         max_gyro_radps=float(imu["max_gyro_radps"]),
+                         imu_instance=int(imu["instance_id"])))
+        self.clock = ImuClock(float(imu["rate_hz"]), max_gap_s=float(link["max_gap_s"]),
+                              max_jitter_s=float(link["max_jitter_s"]),
+                              regularise=bool(link["regularise_imu_clock"]),
+                              alpha=float(link["clock_alpha"]))
+        self.boot_map = BootClockMap()
+        self.pipeline = pipeline if pipeline is not None else make_pipeline(config)
+        self.encoder = Encoder(v["vehicle"]["system_id"], int(link["component_id"]))
+        self.predlog = predlog
+        self.outputs = outputs  # False: no MAVLink packets (a replay without --out)
+        self.out: list[bytes] = []
+        self._to_log: list = []
+        self.stale_us = int(float(link["stale_after_s"]) * 1e6)
+        al = v["alerts"]
+        self.alert_statustext = bool(al["statustext"])
+        self.alert_repeat_us = int(float(al["repeat_s"]) * 1e6)
+        self.alert_texts = {Alert.CAUTION: al["caution_text"], Alert.WARNING: al["warning_text"]}
+        self.collision = bool(al["collision"])
+        self.resets: Counter[str] = Counter()
+        self.statuses: Counter[str] = Counter()
+        self.predictions = 0
+        self.origin: tuple[float, float, float] | None = None
+        self.vehicle_heartbeat: RawHeartbeat | None = None
+        self.last_status: Status | None = None
+        self.last_imu_rx_us: int | None = None
+        self.last_imu_t_us: int | None = None
+        self._last_raw_imu_us: int | None = None
+        self._last_att_us: int | None = None
+        self._last_pos_us: int | None = None
+        self._att_ms: int | None = None
+        self._pos_ms: int | None = None
+        self._stale = True
+        self._stale_logged = False
+        self._alert = Alert.NONE
+        self._alert_sent_us: dict[Alert, int] = {}
+        self._info_sent_us: dict[str, int] = {}
+        self._last_collision_us: int | None = None
+        self._had_imu = False
+
+    # --- input --------------------------------------------------------------------
+
+    def handle(self, frame: Frame, rx_us: int) -> None:
+        r = self.decoder.decode(frame)
+        if r is None:
+            return
+        kind = type(r)
+        if kind is RawImu:
+            self._imu(r, rx_us)
+        elif kind is RawAttitude:
+            self._attitude(r, rx_us)
+        elif kind is RawPosition:
+            self._position(r, rx_us)
+        elif kind is RawOrigin:
+            self._origin(r)
+        elif kind is RawHeartbeat:
+            self.vehicle_heartbeat = r
+
+    def _imu(self, r: RawImu, rx_us: int) -> None:
+        event, t_us = self.clock.update(r.time_usec)
+        last_raw, self._last_raw_imu_us = self._last_raw_imu_us, r.time_usec
+        self.boot_map.observe_imu(r.time_usec, self.clock.unix, rx_us)
+        self.last_imu_rx_us = rx_us
+        if event is not ClockEvent.OK:
+            if self._had_imu:
+                self._reset(f"IMU clock {event.value} (time_usec {last_raw} -> "
+                            f"{r.time_usec})", event.value)
+            else:
+                log.info("first HIGHRES_IMU: time_usec %d (%s time)", r.time_usec,
+                         "UNIX" if self.clock.unix else "boot")
+            self._had_imu = True
+        self.last_imu_t_us = t_us
+        self._check_stale(t_us)
+        pred = self.pipeline.push_imu(ImuSample(
+            t_us, np.array(r.accel_body_mps2), np.array(r.gyro_body_radps)))
+        if pred is not None:
+            self._emit(pred)
+
+    def _check_stale(self, t_us: int) -> None:
+        att, pos, lim = self._last_att_us, self._last_pos_us, self.stale_us
+        stale_att = att is None or t_us - att > lim
+        stale_pos = pos is None or t_us - pos > lim
+        if stale_att or stale_pos:
+            if not self._stale:
+                what = " and ".join(n for n, s in (("attitude", stale_att),
+                                                   ("position", stale_pos)) if s)
+                self._reset(f"{what} stale (> {lim / 1e6:g} s old)", "stale")
+                self._stale = True
+                self._stale_logged = True
+            elif not self._stale_logged:
+                log.info("waiting for attitude and position")
+                self._stale_logged = True
+        elif self._stale:
+            self._stale = False
+            log.info("attitude and position fresh: settling")
+
+    def _attitude(self, r: RawAttitude, rx_us: int) -> None:
+        self.boot_map.observe_boot(r.time_boot_ms, rx_us)
+        t_us = self.boot_map.to_imu_us(r.time_boot_ms)
+        if t_us is None:
+            self.decoder.counters["ATTITUDE.no_time_base"] += 1
+            return
+        if self._att_ms is not None and r.time_boot_ms <= self._att_ms:
+            self.decoder.counters["ATTITUDE.time_not_increasing"] += 1
+            if self._att_ms - r.time_boot_ms > 1000:  # its clock restarted: follow it
+                self._att_ms = r.time_boot_ms
+            return
+        self._att_ms = r.time_boot_ms
+        self._last_att_us = t_us
+        self.pipeline.push_attitude(AttitudeSample(t_us, np.array(r.euler_rad)))
+
+    def _position(self, r: RawPosition, rx_us: int) -> None:
+        self.boot_map.observe_boot(r.time_boot_ms, rx_us)
+        t_us = self.boot_map.to_imu_us(r.time_boot_ms)
+        if t_us is None:
+            self.decoder.counters["LOCAL_POSITION_NED.no_time_base"] += 1
+            return
+        if self._pos_ms is not None and r.time_boot_ms <= self._pos_ms:
+            self.decoder.counters["LOCAL_POSITION_NED.time_not_increasing"] += 1
+            if self._pos_ms - r.time_boot_ms > 1000:
+                self._pos_ms = r.time_boot_ms
+            return
+        self._pos_ms = r.time_boot_ms
+        self._last_pos_us = t_us
+        self.pipeline.push_position(PositionSample(t_us, np.array(r.pos_ned_m),
+                                                   np.array(r.vel_ned_mps)))
+
+    def _origin(self, r: RawOrigin) -> None:
+        origin = (r.lat_deg, r.lon_deg, r.alt_msl_m)
+        if origin != self.origin:
+            log.info("GPS_GLOBAL_ORIGIN: lat %.7f lon %.7f alt %.2f m", *origin)
+            self.origin = origin
+            push_origin = getattr(self.pipeline, "push_origin", None)
+            if push_origin is not None and not push_origin(*origin) \
+                    and self.config["gpws"]["enabled"]:
+                log.warning("GPS_GLOBAL_ORIGIN not used by the ground-proximity check")
+
+    def _info_text(self, text: str, t_us: int | None) -> None:
+        """An INFO STATUSTEXT (QGroundControl lists it, does not speak it), at most once
+        per ``alerts.repeat_s`` for the same text."""
+        if not self.alert_statustext or not self.outputs:
+            return
+        last = self._info_sent_us.get(text)
+        if t_us is not None and last is not None and 0 <= t_us - last < self.alert_repeat_us:
+            return
+        self._info_sent_us[text] = t_us if t_us is not None else 0
+        self.out.append(self.encoder.statustext(SEVERITY_INFO, text))
+
+    def _reset(self, why: str, key: str) -> None:
+        log.warning("reset: %s", why)
+        self._info_text(f"companion: reset ({key})", self.last_imu_t_us)
+        self.resets[key] += 1
+        self.pipeline.reset()
+        self._alert_sent_us.clear()
+        if key != "stale":
+            self._info_sent_us.clear()
+        self._last_collision_us = None
+        if key != "stale":
+            self.boot_map.reset()
+            self._att_ms = self._pos_ms = None
+            self._last_att_us = self._last_pos_us = None
+            self._stale = True
+            self._stale_logged = True
+
+    # --- output -------------------------------------------------------------------
+
+    def _emit(self, pred) -> None:
+        self.predictions += 1
+        status = pred.status
+        if status is not self.last_status:
+            if status is Status.OK or self.last_status is Status.OK or self.last_status is None:
+                log.info("prediction status: %s", status.value)
+            if status is Status.OK:
+                self._info_text("companion: predicting", pred.t_us)
+            self.last_status = status
+        self.statuses[status.value] += 1
+        if self.outputs:
+            self.out.append(self.encoder.trajectory(pred))
+        if self.predlog is not None:
+            self._to_log.append(pred)  # written by write_log(), after the packets went out
+        alert = pred.alert
+        if alert is not self._alert:
+            log.warning("alert: %s -> %s", self._alert.value, alert.value)
+            self._alert = alert
+            if alert is not Alert.NONE and self.alert_statustext and self.outputs:
+                last = self._alert_sent_us.get(alert)
+                if last is None or pred.t_us - last >= self.alert_repeat_us:
+                    self.out.append(self.encoder.alert_text(alert, self.alert_texts[alert]))
+                    self._alert_sent_us[alert] = pred.t_us
+        if alert is not Alert.NONE and self.collision and self.outputs and (
+                self._last_collision_us is None
+                or pred.t_us - self._last_collision_us >= _COLLISION_INTERVAL_US):
+            g = pred.gpws or {}
+            self.out.append(self.encoder.collision(
+                alert, _opt_float(g.get("time_to_breach_s")), _opt_float(g.get("min_clearance_m"))))
+            self._last_collision_us = pred.t_us
+
+    def system_status(self, now_rx_us: int | None) -> int:
+        """MAV_STATE for our HEARTBEAT: STANDBY settling / waiting, ACTIVE predicting,
+        CRITICAL when the inputs went stale or bad (degraded)."""
+        if self.last_imu_rx_us is None:
+            return STATE_STANDBY
+        if now_rx_us is not None and now_rx_us - self.last_imu_rx_us > self.stale_us:
+            return STATE_CRITICAL
+        if self.last_status is Status.OK:
+            return STATE_ACTIVE
+        if self.last_status is Status.BAD_INPUT or (self._stale and self.predictions > 0):
+            return STATE_CRITICAL
+        return STATE_STANDBY
+
+    def heartbeat(self, now_rx_us: int | None) -> bytes:
+        return self.encoder.heartbeat(self.system_status(now_rx_us))
+
+    def drain(self) -> list[bytes]:
+        out, self.out = self.out, []
+        return out
+
+    def write_log(self) -> None:
+        """Hand the predictions since the last call to the prediction log."""
+        if self._to_log:
+            write = self.predlog.write
+            for pred in self._to_log:
+                write(pred)
+            self._to_log.clear()
+
+    def counters(self) -> dict[str, Any]:
+        return {
+            "predictions": self.predictions,
+            "status": dict(self.statuses),
+            "resets": dict(self.resets),
+            "accepted": dict(self.decoder.accepted),
+            "rejected": dict(self.decoder.counters),
+            "imu_dropped": self.clock.dropped,
+        }
+
+
+def _opt_float(x) -> float | None:
+    try:
+        return None if x is None else float(x)
+    except (TypeError, ValueError):
+        return None

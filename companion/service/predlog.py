@@ -1,0 +1,200 @@
+"""The prediction log: one JSON object per line, one line per Prediction.
+
+Fields and names follow the contract (../shared DESIGN.md section 6, COMMON.md):
+``t0_us, t_us, status, pos_ned_m, vel_ned_mps, horizons_s, pred_ned_m,
+pred_vel_ned_mps, helix_pred_ned_m, series_pred_ned_m, pred_body_m, baselines_ned_m,
+k1_per_m, k2_per_m, dk1_ds_per_m2, kw, jerk_mps3, straight, alert, gpws`` and
+``cones_ned_m`` when ``log_cones``. Arrays are lists of [x, y, z]; when status is not
+"ok" the arrays are null; a non-finite number is written as null (JSON has no NaN).
+
+Writes are line-complete: lines are collected in memory and handed to the OS in one
+``os.write`` of whole lines, so a crash or a kill never leaves half a line. The
+caller decides when (``maybe_flush(now_s)`` with a flush interval, ``flush()``;
+``close()`` flushes). Rotation by size: ``path`` -> ``path.1`` -> ... ``path.keep``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from companion.samples import Prediction, Status
+
+try:  # orjson writes numpy arrays directly and NaN as null; ~5x faster than json
+    import orjson
+
+    _OPTS = orjson.OPT_SERIALIZE_NUMPY
+
+    def _dumps(rec: dict) -> bytes:
+        return orjson.dumps(rec, option=_OPTS)
+
+    _NATIVE_ARRAYS = True
+except ImportError:  # pragma: no cover - depends on the environment
+    _encode = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
+
+    def _dumps(rec: dict) -> bytes:
+        return _encode(rec).encode()
+
+    _NATIVE_ARRAYS = False
+
+
+def _finite_or_none(x: float):
+    return x if math.isfinite(x) else None
+
+
+def _array(a: np.ndarray):
+    if a is None:
+        return None
+    if _NATIVE_ARRAYS and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a  # orjson: NaN -> null
+    if np.isfinite(a).all():
+        return a.tolist()
+    return _clean(a.tolist())
+
+
+def _clean(v):
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, list):
+        return [_clean(x) for x in v]
+    return v
+
+
+def _scalar(x):
+    if x is None or isinstance(x, bool | str):
+        return x
+    if isinstance(x, int | np.integer):
+        return int(x)
+    return _finite_or_none(float(x))
+
+
+def _value(v):
+    if isinstance(v, np.ndarray):
+        return _array(v)
+    if isinstance(v, dict):
+        return {str(k): _value(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_value(x) for x in v]
+    if hasattr(v, "value") and not isinstance(v, int | float):  # enums
+        return v.value
+    return _scalar(v)
+
+
+def prediction_record(pred: Prediction, *, log_cones: bool = False) -> dict:
+    """The log object of one Prediction (the contract's field names)."""
+    ok = pred.status is Status.OK
+    rec = {
+        "t0_us": int(pred.t0_us),
+        "t_us": int(pred.t_us),
+        "status": pred.status.value,
+        "pos_ned_m": _array(pred.pos_ned_m) if ok else None,
+        "vel_ned_mps": _array(pred.vel_ned_mps) if ok else None,
+        "horizons_s": _array(np.asarray(pred.horizons_s, dtype=np.float64)),
+        "pred_ned_m": _array(pred.pred_ned_m) if ok else None,
+        "pred_vel_ned_mps": _array(pred.pred_vel_ned_mps) if ok else None,
+        "helix_pred_ned_m": _array(pred.helix_pred_ned_m) if ok else None,
+        "series_pred_ned_m": _array(pred.series_pred_ned_m) if ok else None,
+        "pred_body_m": _array(pred.pred_body_m) if ok else None,
+        "baselines_ned_m": ({k: _array(v) for k, v in pred.baselines_ned_m.items()}
+                            if ok else None),
+        "k1_per_m": _scalar(pred.k1_per_m) if ok else None,
+        "k2_per_m": _scalar(pred.k2_per_m) if ok else None,
+        "dk1_ds_per_m2": _scalar(pred.dk1_ds_per_m2) if ok else None,
+        "kw": _scalar(pred.kw) if ok else None,
+        "jerk_mps3": _scalar(pred.jerk_mps3) if ok else None,
+        "straight": bool(pred.straight),
+        "alert": pred.alert.value,
+        "gpws": {str(k): _value(v) for k, v in (pred.gpws or {}).items()},
+    }
+    if log_cones:
+        rec["cones_ned_m"] = _array(pred.cones_ned_m) if ok else None
+    return rec
+
+
+def prediction_line(pred: Prediction, *, log_cones: bool = False) -> bytes:
+    """One log line (UTF-8, ending in a newline)."""
+    return _dumps(prediction_record(pred, log_cones=log_cones)) + b"\n"
+
+
+class PredictionLog:
+    """JSON-lines writer with line-complete writes and size rotation."""
+
+    def __init__(self, path: str | Path, *, rotate_bytes: int = 100 << 20, keep: int = 5,
+                 log_cones: bool = False, flush_interval_s: float = 1.0,
+                 flush_bytes: int = 1 << 16, append: bool = True) -> None:
+        if rotate_bytes < 1:
+            raise ValueError(f"rotate_bytes must be >= 1, got {rotate_bytes}")
+        if keep < 1:
+            raise ValueError(f"keep must be >= 1, got {keep}")
+        self.path = Path(path)
+        self.rotate_bytes = rotate_bytes
+        self.keep = keep
+        self.log_cones = log_cones
+        self.flush_interval_s = flush_interval_s
+        self.flush_bytes = flush_bytes
+        self.lines_written = 0
+        self._pending: list[bytes] = []
+        self._pending_bytes = 0
+        self._last_flush_s: float | None = None
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        mode = os.O_APPEND if append else os.O_TRUNC
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | mode, 0o644)
+        self._size = os.fstat(self._fd).st_size
+
+    def write(self, pred: Prediction) -> None:
+        line = prediction_line(pred, log_cones=self.log_cones)
+        self._pending.append(line)
+        self._pending_bytes += len(line)
+        if self._pending_bytes >= self.flush_bytes:
+            self.flush()
+
+    def maybe_flush(self, now_s: float) -> None:
+        """Flush when ``flush_interval_s`` has passed since the last flush (``now_s`` is
+        a monotonic clock the caller owns)."""
+        if not self._pending:
+            self._last_flush_s = now_s
+            return
+        if self._last_flush_s is None or now_s - self._last_flush_s >= self.flush_interval_s:
+            self.flush()
+            self._last_flush_s = now_s
+
+    def flush(self) -> None:
+        if not self._pending or self._fd < 0:
+            return
+        data = b"".join(self._pending)
+        self._pending.clear()
+        self._pending_bytes = 0
+        if self._size > 0 and self._size + len(data) > self.rotate_bytes:
+            self._rotate()
+        view = memoryview(data)
+        while view:
+            n = os.write(self._fd, view)
+            view = view[n:]
+        self._size += len(data)
+        self.lines_written += data.count(b"\n")
+
+    def _rotate(self) -> None:
+        os.close(self._fd)
+        for i in range(self.keep - 1, 0, -1):
+            src = self.path.with_name(f"{self.path.name}.{i}")
+            if src.exists():
+                os.replace(src, self.path.with_name(f"{self.path.name}.{i + 1}"))
+        os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._size = 0
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            self.flush()
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> PredictionLog:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

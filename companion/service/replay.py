@@ -1,0 +1,129 @@
+"""Run the pipeline over a recorded .tlog as fast as the machine allows.
+
+The same decode -> time base -> pipeline -> prediction log path as ``companion run``
+(companion.service.engine), fed from the file instead of a socket; receive times are
+the tlog's stamps, so the output is deterministic and matches what the daemon gives
+for the same messages. ``--out`` also writes the MAVLink outputs (trajectory, alerts,
+heartbeats at the configured rate of the log's clock) to a tlog.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import logging
+import struct
+import sys
+import time
+from pathlib import Path
+
+from companion.service.config import ConfigError, load_config
+from companion.service.logsetup import setup_logging
+
+log = logging.getLogger("companion")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("tlog", metavar="LOG.tlog", help="recorded MAVLink 2 telemetry log")
+    parser.add_argument("--config", metavar="FILE", default=None,
+                        help="config file (YAML), read over the embedded defaults")
+    parser.add_argument("--predictions", metavar="OUT.jsonl", required=True,
+                        help="prediction log to write (JSON lines, replaced if it exists)")
+    parser.add_argument("--out", metavar="OUT.tlog", default=None,
+                        help="also write the MAVLink outputs to this tlog")
+    parser.add_argument("--quiet", action="store_true", help="only warnings and errors")
+
+
+def replay_file(tlog: str | Path, config, predictions: str | Path,
+                out_tlog: str | Path | None = None) -> dict:
+    """Replay ``tlog`` through the engine; return a summary (counters, timings)."""
+    from companion.link.decode import FrameCounters, iter_tlog
+    from companion.service.engine import Engine
+    from companion.service.predlog import PredictionLog
+
+    data = Path(tlog).read_bytes()
+    out_cfg = config["output"]
+    predlog = PredictionLog(predictions, rotate_bytes=1 << 62, keep=1,
+                            log_cones=bool(out_cfg["log_cones"]), flush_bytes=1 << 20,
+                            append=False)
+    engine = Engine(config, predlog=predlog, outputs=out_tlog is not None)
+    frames = FrameCounters()
+    hb_interval_us = int(1e6 / float(config["link"]["heartbeat_rate_hz"]))
+    out_f = Path(out_tlog).open("wb") if out_tlog is not None else None
+    pack_stamp = struct.Struct(">Q").pack
+    next_hb = None
+    first = last = None
+    n = 0
+    t_start = time.perf_counter()
+    handle, write_log = engine.handle, engine.write_log
+    thresholds = gc.get_threshold()
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(100_000, 50, 100)  # few, cheap collections: the loop makes no cycles
+    try:
+        for stamp, frame in iter_tlog(data, frames):
+            n += 1
+            handle(frame, stamp)
+            write_log()
+            if first is None:
+                first = stamp
+            last = stamp
+            if out_f is not None:
+                if next_hb is None or stamp >= next_hb:
+                    engine.out.append(engine.heartbeat(stamp))
+                    next_hb = (stamp if next_hb is None else next_hb) + hb_interval_us
+                if engine.out:
+                    for pkt in engine.drain():
+                        out_f.write(pack_stamp(stamp))
+                        out_f.write(pkt)
+    finally:
+        gc.set_threshold(*thresholds)
+        gc.unfreeze()
+        predlog.close()
+        if out_f is not None:
+            out_f.close()
+    wall_s = time.perf_counter() - t_start
+    span_s = 0.0 if first is None else (last - first) * 1e-6
+    return {
+        "messages": n,
+        "log_span_s": span_s,
+        "wall_s": wall_s,
+        "realtime_factor": span_s / wall_s if wall_s > 0 else float("inf"),
+        "lines": predlog.lines_written,
+        "frames": frames.as_dict(),
+        **engine.counters(),
+    }
+
+
+def main(args: argparse.Namespace) -> int:
+    setup_logging("warning" if args.quiet else "info")
+    try:
+        config = load_config(args.config)
+    except ConfigError as exc:
+        for line in exc.errors:
+            print(line, file=sys.stderr)
+        return 2
+    setup_logging("warning" if args.quiet else config["logging"]["level"])
+    path = Path(args.tlog)
+    if not path.is_file():
+        print(f"{path}: no such file", file=sys.stderr)
+        return 2
+    from companion.service.terrain_files import TerrainFileError
+
+    try:
+        summary = replay_file(path, config, args.predictions, args.out)
+    except TerrainFileError as exc:
+        print(f"{config.source}: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{exc.filename or path}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    if summary["messages"] == 0:
+        print(f"{path}: no MAVLink messages found", file=sys.stderr)
+        return 2
+    log.info("replayed %d messages, %.1f s of log in %.2f s (%.0fx real time); "
+             "%d predictions -> %s", summary["messages"], summary["log_span_s"],
+             summary["wall_s"], summary["realtime_factor"], summary["lines"], args.predictions)
+    print(json.dumps(summary, sort_keys=True))
+    return 0

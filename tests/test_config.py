@@ -1,0 +1,209 @@
+"""The strict config loader: every error at once, named keys, did-you-mean, exit 2."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from companion.params import FT_M, PipelineParams
+from companion.service.config import SCHEMA, ConfigError, Field, default_text, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _errors(text: str) -> list[str]:
+    with pytest.raises(ConfigError) as info:
+        load_config(text=text)
+    return info.value.errors
+
+
+def test_defaults_file_has_exactly_the_schema_keys() -> None:
+    data = yaml.safe_load(default_text())
+    assert set(data) == set(SCHEMA)
+    for section, spec in SCHEMA.items():
+        if isinstance(spec, dict):
+            assert set(data[section]) == set(spec), section
+
+
+def test_packaged_defaults_are_the_documented_sample() -> None:
+    assert default_text() == (ROOT / "config" / "companion.yaml").read_text()
+
+
+def test_every_default_key_is_documented_by_a_comment_above_it() -> None:
+    lines = default_text().splitlines()
+    for i, line in enumerate(lines):
+        m = re.match(r"^  (\w+):", line)
+        if not m:
+            continue
+        j = i - 1
+        while j >= 0 and re.match(r"^  \w+:", lines[j]):  # a group under one comment
+            j -= 1
+        assert lines[j].lstrip().startswith("#"), f"{m.group(1)} has no comment"
+
+
+def _close(a, b) -> bool:
+    if dataclasses.is_dataclass(a):
+        return type(a) is type(b) and all(
+            _close(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))
+    if isinstance(a, tuple):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float):
+        return a == pytest.approx(b, rel=1e-12)
+    return a == b
+
+
+def test_defaults_build_the_core_defaults() -> None:
+    assert _close(load_config().pipeline_params(), PipelineParams())
+
+
+def test_f16_config_carries_the_paper_values() -> None:
+    p = load_config(ROOT / "config" / "f16.yaml").pipeline_params()
+    assert p.imu_offset_body_m == pytest.approx((10 * FT_M, 0.0, 0.0))
+    assert p.smoother.accel_noise_mps2 == pytest.approx(0.01 * 9.80665)
+    assert p.smoother.gyro_noise_radps == pytest.approx(0.1 * 3.141592653589793 / 180)
+    assert p.prediction.jerk_helix_mps3 == pytest.approx(3 * FT_M)
+    assert p.prediction.jerk_series_mps3 == pytest.approx(20 * FT_M)
+    assert p.prediction.horizons_s == (1.0, 2.0, 3.0, 4.0, 5.0)
+    assert p.prediction.output_rate_hz > 0
+
+
+def test_gpws_section_builds_the_gpws_defaults() -> None:
+    from companion.terrain.params import GpwsParams
+
+    gp = load_config().gpws_params()
+    assert gp == GpwsParams()
+    names = {f.name for f in dataclasses.fields(GpwsParams)}
+    conv = {"roll_rate_dps": "roll_rate_radps", "bank_limit_deg": "bank_limit_rad",
+            "escape_climb_deg": "escape_climb_rad"}
+    assert {conv.get(k, k) for k in SCHEMA["gpws"] if k != "enabled"} == names
+
+
+def test_every_error_is_reported_at_once_with_key_value_and_range() -> None:
+    errors = _errors("""
+schema_version: 1
+link:
+  stale_after_s: 20
+  heartbeat_rat_hz: 1
+prediction:
+  horizons_s: [1, 2, 3, 4, 5, 6]
+  output_rate_hz: fast
+  intrinsics: papr
+imu:
+  rate_hz: 10
+  offset_body_m: [1, 2]
+predicton: {}
+smoother:
+  n_max: 3
+""")
+    assert errors == [
+        "<config>: link.stale_after_s: must be within (0, 10] s, got 20",
+        "<config>: link.heartbeat_rat_hz: unknown key (did you mean link.heartbeat_rate_hz?)",
+        "<config>: prediction.horizons_s: must have 1 to 5 elements, got 6",
+        "<config>: prediction.output_rate_hz: must be a number, got 'fast' (str)",
+        "<config>: prediction.intrinsics: must be one of \"paper\", \"gyro\", got 'papr' "
+        "(did you mean 'paper'?)",
+        "<config>: imu.rate_hz: must be within [20, 2000] Hz, got 10",
+        "<config>: imu.offset_body_m: must have 3 elements, got 2",
+        "<config>: predicton: unknown section (did you mean 'prediction'?)",
+        "<config>: smoother.n_max: unknown key (did you mean cones.n_max?)",
+    ]
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("vehicle: {system_id: 0}", "vehicle.system_id: must be within [1, 255], got 0"),
+    ("vehicle: {system_id: 1.5}", "vehicle.system_id: must be an integer [1, 255], got 1.5"),
+    ("output: {log_cones: yes please}", "output.log_cones: must be true or false"),
+    ("prediction: {horizons_s: [1, .nan]}", "prediction.horizons_s: element 1 must be within"),
+    ("prediction: {horizons_s: [2, 1]}", "prediction.horizons_s: must be increasing"),
+    ("prediction: {jerk_helix_mps3: 7}", "prediction.jerk_helix_mps3: must be below"),
+    ("terrain: {source: srtm}", "terrain.srtm_dir: required when terrain.source is \"srtm\""),
+    ("terrain: {origin: [95, 0, 0]}", "terrain.origin: latitude must be within [-90, 90]"),
+    ("link: {url: 'carrier-pigeon:1'}", "link.url: carrier-pigeon:1: unknown link type"),
+    ("link: {url: 'udpout::14550'}", "link.url: udpout::14550: udpout needs a host"),
+    ("link: {url: flight.tlog}", "use 'companion replay flight.tlog'"),
+    ("alerts: {caution_text: '" + "x" * 51 + "'}", "alerts.caution_text: must be at most 50"),
+    ("gpws: {warning_lookahead_steady_s: 40}",
+     "gpws.warning_lookahead_steady_s: must not exceed gpws.caution_lookahead_steady_s"),
+    ("schema_version: 2", "schema_version: must be within [1, 1], got 2"),
+    ("link: 3", "link: must be a mapping of keys, got int"),
+])
+def test_bad_value_is_named_with_what_is_allowed(text: str, expected: str) -> None:
+    if not text.startswith("schema_version"):
+        text = "schema_version: 1\n" + text
+    errors = _errors(text)
+    assert any(expected in e for e in errors), errors
+
+
+def test_missing_schema_version_is_an_error() -> None:
+    assert _errors("link: {stale_after_s: 1}") == [
+        "<config>: schema_version: missing (this program reads schema_version: 1)"]
+
+
+def test_yaml_syntax_error_names_line() -> None:
+    (e,) = _errors("schema_version: 1\nlink: [1,\n")
+    assert e.startswith("<config>: not valid YAML (line")
+
+
+def test_user_file_overrides_only_its_keys() -> None:
+    c = load_config(text="schema_version: 1\nprediction:\n  horizons_s: [0.5, 1.5]\n")
+    assert c.pipeline_params().prediction.horizons_s == (0.5, 1.5)
+    assert c["prediction"]["output_rate_hz"] == 20.0
+    assert c["link"]["url"] == "udpin:127.0.0.1:14550"
+
+
+def test_schema_fields_are_consistent() -> None:
+    for section, spec in SCHEMA.items():
+        for key, f in (spec.items() if isinstance(spec, dict) else [(section, spec)]):
+            assert isinstance(f, Field)
+            if f.kind in ("int", "float") and f.lo is not None and f.hi is not None:
+                assert f.lo <= f.hi, key
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "companion.service.cli", *args],
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_check_config_prints_ok_and_effective_values() -> None:
+    proc = _cli("check-config", str(ROOT / "config" / "f16.yaml"))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[0].endswith("f16.yaml: OK")
+    effective = yaml.safe_load(proc.stdout.split("\n", 1)[1])
+    assert effective["imu"]["offset_body_m"] == [3.048, 0.0, 0.0]
+    assert effective["link"]["url"] == "udpin:127.0.0.1:14550"  # from the defaults
+
+
+def test_check_config_reports_all_errors_exit_2_without_traceback(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("schema_version: 1\nlink:\n  urll: x\n  stale_after_s: -1\n")
+    proc = _cli("check-config", str(bad))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.splitlines()
+    assert lines == [f"{bad}: link.urll: unknown key (did you mean link.url?)",
+                     f"{bad}: link.stale_after_s: must be within (0, 10] s, got -1",
+                     "2 errors"]
+
+
+@pytest.mark.parametrize("command", [["run"], ["replay", "x.tlog", "--predictions", "o.jsonl"]])
+def test_run_and_replay_refuse_a_bad_config_with_exit_2(tmp_path: Path,
+                                                        command: list[str]) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("schema_version: 1\nprediction: {output_rate_hz: 0}\n")
+    proc = _cli(*command, "--config", str(bad))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "prediction.output_rate_hz: must be within (0, 50] Hz, got 0" in proc.stderr
+
+
+def test_missing_config_file_is_exit_2(tmp_path: Path) -> None:
+    proc = _cli("check-config", str(tmp_path / "nope.yaml"))
+    assert proc.returncode == 2
+    assert "nope.yaml: cannot read" in proc.stderr
+    assert "Traceback" not in proc.stderr

@@ -1,0 +1,276 @@
+"""``companion run`` as a subprocess on real UDP (127.0.0.1): a simulated stream sent by
+``sitl-replay send`` is answered with HEARTBEAT, TRAJECTORY_REPRESENTATION_WAYPOINTS and
+STATUSTEXT, checked against the truth; live equals replay; sd_notify datagrams on a unix
+socket the test binds; SIGTERM and SIGHUP."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_link_synth import read_tlog_messages, write_turn_tlog
+
+from companion.link.mav import mavlink
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+F16 = ROOT / "config" / "f16.yaml"
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Daemon:
+    """A running ``companion run`` with its stderr collected and its sd_notify socket."""
+
+    def __init__(self, tmp: Path, config: Path, port: int, predictions: Path) -> None:
+        self.notify_path = str(tmp / "notify.sock")
+        self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.notify.bind(self.notify_path)
+        self.notify.settimeout(0.2)
+        self.datagrams: list[tuple[float, bytes]] = []
+        env = dict(os.environ, NOTIFY_SOCKET=self.notify_path, WATCHDOG_USEC="1000000")
+        env.pop("WATCHDOG_PID", None)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "companion.service.cli", "run", "--config", str(config),
+             "--link", f"udpin:127.0.0.1:{port}", "--predictions", str(predictions)],
+            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+        self.stderr: list[str] = []
+        self._threads = [threading.Thread(target=self._read_stderr, daemon=True),
+                         threading.Thread(target=self._read_notify, daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _read_stderr(self) -> None:
+        for line in self.proc.stderr:
+            self.stderr.append(line.rstrip("\n"))
+
+    def _read_notify(self) -> None:
+        while True:
+            try:
+                data = self.notify.recv(4096)
+            except TimeoutError:
+                if self.proc.poll() is not None:
+                    return
+                continue
+            except OSError:
+                return
+            self.datagrams.append((time.monotonic(), data))
+
+    def wait_for(self, predicate, timeout_s: float = 15.0):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            found = predicate()
+            if found:
+                return found
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.02)
+        raise AssertionError("timed out; stderr:\n" + "\n".join(self.stderr))
+
+    def notified(self, prefix: bytes) -> list[bytes]:
+        return [d for _, d in self.datagrams if d.startswith(prefix) or b"\n" + prefix in d]
+
+    def log_has(self, text: str) -> bool:
+        return any(text in line for line in self.stderr)
+
+    def stop(self) -> float:
+        """SIGTERM; return the seconds until the process exited."""
+        t = time.monotonic()
+        self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(timeout=10)
+        dt = time.monotonic() - t
+        for th in self._threads:
+            th.join(timeout=2)
+        self.notify.close()
+        return dt
+
+
+def _send(log: Path, port: int, speed: float, record: Path | None = None,
+          background: bool = False):
+    cmd = [sys.executable, "-m", "sitl_replay.cli", "send", str(log),
+           "--link", f"udpout:127.0.0.1:{port}", "--speed", str(speed), "--no-progress",
+           "--linger-s", "0.8"]
+    if record is not None:
+        cmd += ["--record", str(record)]
+    if background:
+        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_live_udp_outputs_match_truth_and_replay_with_sd_notify(tmp_path: Path) -> None:
+    log = tmp_path / "turn.tlog"
+    truth = write_turn_tlog(log, duration_s=6.0, seed=21)
+    port = _free_udp_port()
+    live, replies = tmp_path / "live.jsonl", tmp_path / "replies.tlog"
+    d = Daemon(tmp_path, F16, port, live)
+    d.wait_for(lambda: d.notified(b"READY=1"))
+    _send(log, port, speed=3.0, record=replies)
+    dt = d.stop()
+    assert d.proc.returncode == 0, "\n".join(d.stderr)
+    assert dt < 1.0
+
+    # What came back over UDP, decoded by pymavlink.
+    msgs = read_tlog_messages(replies)
+    by_type: dict[str, list] = {}
+    for m in msgs:
+        by_type.setdefault(m.get_type(), []).append(m)
+    assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 191 for m in msgs)
+    hb = by_type["HEARTBEAT"]
+    assert hb and all(m.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER for m in hb)
+    assert mavlink.MAV_STATE_ACTIVE in {m.system_status for m in hb}
+    texts = [m.text for m in by_type["STATUSTEXT"]]
+    assert "companion: predicting" in texts
+    wps = by_type["TRAJECTORY_REPRESENTATION_WAYPOINTS"]
+    assert abs(len(wps) - 6.0 * 20) <= 2
+    ok = [m for m in wps if m.valid_points == 5][20:]  # after the first second of predicting
+    assert len(ok) > 60
+    for m in ok:
+        t = m.time_usec + np.array([1, 2, 3, 4, 5]) * 1_000_000
+        pred = np.column_stack([m.pos_x, m.pos_y, m.pos_z])
+        err = np.linalg.norm(pred - truth.position_at(t), axis=1)
+        assert err[0] < 0.01 * 121.92 and err[2] < 0.03 * 365.76, (m.time_usec, err)
+        v = np.column_stack([m.vel_x, m.vel_y, m.vel_z])
+        assert np.all(np.abs(np.linalg.norm(v[:3], axis=1) - 121.92) < 0.03 * 121.92)
+
+    # Live and replay give the same predictions for the same log.
+    rep = tmp_path / "replay.jsonl"
+    proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", str(log),
+                           "--config", str(F16), "--predictions", str(rep)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    live_lines = live.read_text().splitlines()
+    assert live_lines == rep.read_text().splitlines()
+    assert [json.loads(x)["t0_us"] for x in live_lines] == [m.time_usec for m in wps]
+
+    # sd_notify: READY once, WATCHDOG from the loop (every 0.5 s), STATUS, STOPPING last.
+    assert len(d.notified(b"READY=1")) == 1
+    assert len(d.notified(b"WATCHDOG=1")) >= 4
+    status = [x for x in d.notified(b"STATUS=")]
+    assert any(b"imu" in x and b"Hz" in x for x in status)
+    assert d.datagrams[-1][1] == b"STOPPING=1"
+
+
+def _write_config(path: Path, rate_hz: float, extra: str = "") -> None:
+    path.write_text(F16.read_text().replace("output_rate_hz: 20.0", f"output_rate_hz: {rate_hz}")
+                    + extra)
+
+
+def test_sighup_reloads_good_config_rejects_bad_and_sigterm_mid_stream(tmp_path: Path) -> None:
+    log = tmp_path / "turn.tlog"
+    write_turn_tlog(log, duration_s=8.0, seed=22)
+    cfg = tmp_path / "companion.yaml"
+    _write_config(cfg, 20.0)
+    port = _free_udp_port()
+    live = tmp_path / "live.jsonl"
+    d = Daemon(tmp_path, cfg, port, live)
+    d.wait_for(lambda: d.notified(b"READY=1"))
+    sender = _send(log, port, speed=1.0, background=True)
+    try:
+        d.wait_for(lambda: d.log_has("prediction status: ok"))
+        _write_config(cfg, 10.0)
+        d.proc.send_signal(signal.SIGHUP)
+        d.wait_for(lambda: d.log_has("reload: config"))
+        assert d.log_has(f"reload: config {cfg} applied")
+        cfg.write_text(F16.read_text() + "\nlink:\n  stale_after_s: 99\n")  # bad: range
+        d.proc.send_signal(signal.SIGHUP)
+        d.wait_for(lambda: d.log_has("reload rejected"))
+        assert d.log_has("link.stale_after_s: must be within (0, 10] s, got 99")
+        assert d.proc.poll() is None  # still running on the old config
+        time.sleep(1.0)
+        dt = d.stop()  # mid-stream: the sender is still sending
+    finally:
+        sender.kill()
+        sender.wait()
+    assert d.proc.returncode == 0 and dt < 1.0, (dt, "\n".join(d.stderr))
+    assert "Traceback" not in "\n".join(d.stderr)
+    text = live.read_text()
+    assert text.endswith("\n")
+    lines = [json.loads(x) for x in text.splitlines()]  # every line complete
+    t0 = np.array([r["t0_us"] for r in lines])
+    steps = np.diff(t0)
+    assert 50_000 in steps and 100_000 in steps  # 20 Hz before the reload, 10 Hz after
+    assert len(d.notified(b"READY=1")) == 3  # start, and after each reload
+    assert d.notified(b"RELOADING=1")
+
+
+def test_daemon_asks_a_slow_autopilot_for_its_streams(tmp_path: Path) -> None:
+    """HIGHRES_IMU at 20 Hz instead of 200: once the vehicle's HEARTBEAT is heard, the
+    daemon sends MAV_CMD_SET_MESSAGE_INTERVAL for HIGHRES_IMU, ATTITUDE and
+    LOCAL_POSITION_NED to it."""
+    port = _free_udp_port()
+    d = Daemon(tmp_path, F16, port, tmp_path / "p.jsonl")
+    d.wait_for(lambda: d.notified(b"READY=1"))
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setblocking(False)
+    commands = []
+    parser = mavlink.MAVLink(None)
+    t_end = time.monotonic() + 6.0
+    k = 0
+    while time.monotonic() < t_end and len(commands) < 3:
+        if k % 20 == 0:
+            sock.sendto(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 4, 3
+            ).pack(mav), ("127.0.0.1", port))
+        sock.sendto(mavlink.MAVLink_highres_imu_message(
+            60_000_000 + 50_000 * k, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x3F, 0
+        ).pack(mav), ("127.0.0.1", port))
+        k += 1
+        time.sleep(0.05)  # 20 Hz
+        try:
+            while True:
+                for m in parser.parse_buffer(sock.recv(65536)) or []:
+                    if m.get_type() == "COMMAND_LONG":
+                        commands.append(m)
+        except BlockingIOError:
+            pass
+    d.stop()
+    sock.close()
+    assert {(m.command, int(m.param1), round(m.param2)) for m in commands} == {
+        (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 105, 5000),
+        (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 20000),
+        (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 20000)}
+    assert all((m.target_system, m.target_component) == (1, 1) for m in commands)
+    assert d.log_has("asking the autopilot for 200 Hz IMU")
+
+
+def test_terrain_alert_goes_out_as_statustext_and_collision(tmp_path: Path) -> None:
+    """Level turn 20 m above flat terrain (inside the 30 m clearance buffer): the
+    ground-proximity warning reaches the ground station as STATUSTEXT "PULL UP" at
+    MAV_SEVERITY_CRITICAL (QGroundControl speaks and pops it up), once, plus COLLISION."""
+    log = tmp_path / "turn.tlog"
+    write_turn_tlog(log, duration_s=3.0, seed=23)  # origin 1500 m MSL, flying at z = 0
+    cfg = tmp_path / "low.yaml"
+    cfg.write_text(F16.read_text() + "\nterrain:\n  elevation_msl_m: 1480.0\n")
+    port = _free_udp_port()
+    live, replies = tmp_path / "live.jsonl", tmp_path / "replies.tlog"
+    d = Daemon(tmp_path, cfg, port, live)
+    d.wait_for(lambda: d.notified(b"READY=1"))
+    _send(log, port, speed=3.0, record=replies)
+    d.stop()
+    msgs = read_tlog_messages(replies)
+    alerts = [(m.severity, m.text) for m in msgs if m.get_type() == "STATUSTEXT"
+              and not m.text.startswith("companion:")]
+    assert alerts == [(mavlink.MAV_SEVERITY_CRITICAL, "PULL UP")]
+    collisions = [m for m in msgs if m.get_type() == "COLLISION"]
+    assert collisions and all(
+        m.threat_level == mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH for m in collisions)
+    lines = [json.loads(x) for x in live.read_text().splitlines()]
+    assert {r["alert"] for r in lines if r["status"] == "ok"} == {"warning"}
+    assert d.log_has("alert: none -> warning")

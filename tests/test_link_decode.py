@@ -1,0 +1,211 @@
+"""Framing and decoding: what goes in as MAVLink comes out as validated readings, and
+what is invalid is rejected and counted."""
+
+from __future__ import annotations
+
+import math
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_link_synth import read_tlog_messages, write_turn_tlog
+
+from companion.link.decode import (
+    Decoder,
+    FrameCounters,
+    RawAttitude,
+    RawImu,
+    RawOrigin,
+    RawPosition,
+    StreamFramer,
+    _euler_from_quaternion,
+    crc16_mcrf4xx,
+    iter_tlog,
+)
+from companion.link.mav import mavlink
+
+NAN, INF = float("nan"), float("inf")
+
+
+def _pack(msg, sysid: int = 1, compid: int = 1) -> bytes:
+    return msg.pack(mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid))
+
+
+def _imu(t=61_000_000, acc=(0.1, -0.2, -9.8), gyr=(0.01, 0.02, -0.03), fields=0x3F, inst=0):
+    return mavlink.MAVLink_highres_imu_message(t, *acc, *gyr, 0, 0, 0, 1013, 0, 0, 20,
+                                               fields, inst)
+
+
+def _decode_one(packet: bytes, decoder: Decoder | None = None):
+    decoder = decoder or Decoder(1, 1)
+    (frame,) = StreamFramer().feed(packet)
+    return decoder.decode(frame), decoder
+
+
+def test_crc_matches_the_mavlink_check_value() -> None:
+    assert crc16_mcrf4xx(b"123456789") == 0x6F91  # CRC-16/MCRF4XX check value
+
+
+def test_highres_imu_round_trip_float32_exact() -> None:
+    r, d = _decode_one(_pack(_imu()))
+    assert isinstance(r, RawImu)
+    assert r.time_usec == 61_000_000
+    expect = np.float32([0.1, -0.2, -9.8, 0.01, 0.02, -0.03]).astype(float)
+    assert np.array_equal(np.array(r.accel_body_mps2 + r.gyro_body_radps), expect)
+    assert d.accepted["HIGHRES_IMU"] == 1 and not d.counters
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("xacc", NAN), ("yacc", INF), ("zacc", -INF), ("zacc", 1000.0),
+    ("xgyro", NAN), ("ygyro", 40.0), ("zgyro", -INF),
+])
+def test_highres_imu_non_finite_or_out_of_range_is_rejected_and_counted(
+        field: str, value: float) -> None:
+    acc, gyr = [0.0, 0.0, -9.8], [0.0, 0.0, 0.0]
+    names = ["xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro"]
+    i = names.index(field)
+    (acc if i < 3 else gyr)[i % 3] = value
+    r, d = _decode_one(_pack(_imu(acc=acc, gyr=gyr)))
+    assert r is None
+    assert d.counters == {f"HIGHRES_IMU.{field}": 1}
+
+
+def test_highres_imu_without_acc_and_gyro_bits_is_rejected() -> None:
+    r, d = _decode_one(_pack(_imu(fields=0x07)))  # accelerometers only
+    assert r is None and d.counters == {"HIGHRES_IMU.fields_updated": 1}
+
+
+def test_other_imu_instance_is_ignored() -> None:
+    r, d = _decode_one(_pack(_imu(inst=1)))
+    assert r is None and d.counters == {"HIGHRES_IMU.id": 1}
+
+
+@pytest.mark.parametrize(("sysid", "compid", "accepted"), [
+    (1, 1, True), (2, 1, False), (1, 2, False)])
+def test_only_the_configured_vehicle_is_used(sysid: int, compid: int, accepted: bool) -> None:
+    r, d = _decode_one(_pack(_imu(), sysid, compid))
+    assert (r is not None) == accepted
+    assert d.counters["other_vehicle"] == (0 if accepted else 1)
+
+
+def test_component_zero_accepts_any_component() -> None:
+    r, _ = _decode_one(_pack(_imu(), 1, 42), Decoder(1, 0))
+    assert isinstance(r, RawImu)
+
+
+def test_attitude_decodes_and_wraps_yaw() -> None:
+    msg = mavlink.MAVLink_attitude_message(1234, 0.5, -0.2, 4.0, 0.1, 0.2, 0.3)
+    r, _ = _decode_one(_pack(msg))
+    assert isinstance(r, RawAttitude) and r.time_boot_ms == 1234
+    assert r.euler_rad[2] == pytest.approx(4.0 - 2 * math.pi, abs=1e-6)
+    assert r.euler_rad[0] == pytest.approx(0.5, abs=1e-7)
+
+
+@pytest.mark.parametrize(("args", "key"), [
+    ((NAN, 0, 0, 0, 0, 0), "ATTITUDE.roll"),
+    ((0, 2.0, 0, 0, 0, 0), "ATTITUDE.pitch"),
+    ((0, 0, INF, 0, 0, 0), "ATTITUDE.yaw"),
+    ((0, 0, 0, 0, NAN, 0), "ATTITUDE.pitchspeed"),
+])
+def test_attitude_bad_fields_are_rejected(args: tuple, key: str) -> None:
+    r, d = _decode_one(_pack(mavlink.MAVLink_attitude_message(1, *args)))
+    assert r is None and d.counters == {key: 1}
+
+
+def test_quaternion_gives_the_3_2_1_euler_angles() -> None:
+    roll, pitch, yaw = 0.3, -0.4, 2.5
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+         cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+    assert np.allclose(_euler_from_quaternion(*q), (roll, pitch, yaw), atol=1e-12)
+    msg = mavlink.MAVLink_attitude_quaternion_message(500, *q, 0, 0, 0, [0, 0, 0, 0])
+    r, _ = _decode_one(_pack(msg))
+    assert np.allclose(r.euler_rad, (roll, pitch, yaw), atol=1e-6)
+
+
+def test_quaternion_is_ignored_once_attitude_arrives() -> None:
+    d = Decoder(1, 1)
+    framer = StreamFramer()
+    att = _pack(mavlink.MAVLink_attitude_message(1, 0, 0, 0, 0, 0, 0))
+    quat = _pack(mavlink.MAVLink_attitude_quaternion_message(2, 1, 0, 0, 0, 0, 0, 0,
+                                                             [0, 0, 0, 0]))
+    out = [d.decode(f) for f in framer.feed(quat + att + quat)]
+    assert isinstance(out[0], RawAttitude) and isinstance(out[1], RawAttitude)
+    assert out[2] is None and d.counters == {"ATTITUDE_QUATERNION.superseded": 1}
+
+
+def test_non_unit_quaternion_is_rejected() -> None:
+    msg = mavlink.MAVLink_attitude_quaternion_message(2, 2.0, 0, 0, 0, 0, 0, 0, [0, 0, 0, 0])
+    r, d = _decode_one(_pack(msg))
+    assert r is None and d.counters == {"ATTITUDE_QUATERNION.q": 1}
+
+
+def test_local_position_and_origin() -> None:
+    r, _ = _decode_one(_pack(mavlink.MAVLink_local_position_ned_message(
+        10, 1.5, -2.5, -100.0, 120.0, 3.0, -1.0)))
+    assert isinstance(r, RawPosition)
+    assert r.pos_ned_m == (1.5, -2.5, -100.0) and r.vel_ned_mps == (120.0, 3.0, -1.0)
+    r, d = _decode_one(_pack(mavlink.MAVLink_local_position_ned_message(
+        10, 0, 0, 0, NAN, 0, 0)))
+    assert r is None and d.counters == {"LOCAL_POSITION_NED.vx": 1}
+    r, _ = _decode_one(_pack(mavlink.MAVLink_gps_global_origin_message(
+        473977420, 85455940, 488000, 0)))
+    assert isinstance(r, RawOrigin)
+    assert r == pytest.approx((47.397742, 8.545594, 488.0))
+    r, d = _decode_one(_pack(mavlink.MAVLink_gps_global_origin_message(950000000, 0, 0, 0)))
+    assert r is None and d.counters == {"GPS_GLOBAL_ORIGIN.latitude": 1}
+
+
+def test_stream_framer_joins_split_packets_and_skips_garbage() -> None:
+    packets = [_pack(_imu(t=61_000_000 + 5000 * k)) for k in range(20)]
+    stream = b"\x00garbage\xfe\x01" + b"".join(packets)
+    framer = StreamFramer()
+    frames = []
+    for i in range(0, len(stream), 7):  # 7-byte chunks, as a serial port may deliver them
+        frames += framer.feed(stream[i:i + 7])
+    assert [Decoder(1, 1).decode(f).time_usec for f in frames] == \
+        [61_000_000 + 5000 * k for k in range(20)]
+
+
+def test_corrupted_packet_fails_its_crc_and_the_next_one_is_found() -> None:
+    good = _pack(_imu(t=62_000_000))
+    bad = bytearray(_pack(_imu(t=61_000_000)))
+    bad[20] ^= 0xFF
+    framer = StreamFramer()
+    frames = framer.feed(bytes(bad) + good)
+    assert len(frames) == 1 and Decoder(1, 1).decode(frames[0]).time_usec == 62_000_000
+    assert framer.counters.bad_crc >= 1
+
+
+def test_mavlink1_frames_are_decoded() -> None:
+    from pymavlink.dialects.v10 import common as v1
+
+    mav1 = v1.MAVLink(None, srcSystem=1, srcComponent=1)
+    raw = v1.MAVLink_attitude_message(77, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav1)
+    assert raw[0] == 0xFE
+    r, _ = _decode_one(raw)
+    assert isinstance(r, RawAttitude) and r.time_boot_ms == 77
+
+
+def test_tlog_walk_matches_pymavlink_and_resyncs_after_damage(tmp_path: Path) -> None:
+    path = tmp_path / "turn.tlog"
+    write_turn_tlog(path, duration_s=1.0)
+    data = path.read_bytes()
+    ref = read_tlog_messages(path)
+    ours = list(iter_tlog(data))
+    assert len(ours) == len(ref)
+    assert [f.msgid for _, f in ours] == [m.get_msgId() for m in ref]
+    stamps = [s for s, _ in ours]
+    assert max(abs(a - m._timestamp * 1e6) for a, m in zip(stamps, ref, strict=True)) < 2
+    # Damage one record in the middle: only it is lost.
+    damaged = bytearray(data)
+    (first_stamp,) = struct.unpack(">Q", data[:8])
+    mid = len(data) // 2
+    damaged[mid:mid + 3] = b"\x00\x00\x00"
+    counters = FrameCounters()
+    walked = list(iter_tlog(bytes(damaged), counters))
+    assert len(ref) - 3 <= len(walked) < len(ref)
+    assert walked[0][0] == first_stamp

@@ -1,0 +1,99 @@
+"""Our outgoing messages, decoded by pymavlink's own parser."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.link.encode import SEVERITY, STATE_ACTIVE, Encoder
+from companion.link.mav import mavlink
+from companion.samples import Alert, Prediction, Status
+
+
+def _parse(raw: bytes):
+    parser = mavlink.MAVLink(None)
+    msgs = parser.parse_buffer(raw)
+    assert msgs is not None and len(msgs) == 1
+    return msgs[0]
+
+
+def _prediction(status: Status = Status.OK, n: int = 3) -> Prediction:
+    h = np.arange(1.0, n + 1)
+    pred = np.column_stack([100.0 * h, 10.0 * h, -h])
+    vel = np.column_stack([100.0 + h, 10.0 + 0 * h, -1.0 + 0 * h])
+    nan3 = np.full((n, 3), np.nan)
+    return Prediction(status=status, t0_us=61_234_567, t_us=61_294_567, horizons_s=h,
+                      pos_ned_m=np.zeros(3), vel_ned_mps=np.array([100.0, 10.0, -1.0]),
+                      pred_ned_m=pred, pred_vel_ned_mps=vel, helix_pred_ned_m=pred,
+                      series_pred_ned_m=pred, pred_body_m=pred, k1_per_m=1e-3, k2_per_m=0.0,
+                      dk1_ds_per_m2=0.0, kw=1.0, jerk_mps3=0.1, straight=False,
+                      cones_ned_m=np.zeros((0, 0, n, 3)),
+                      baselines_ned_m={"straight": nan3})
+
+
+def test_waypoints_carry_the_prediction_and_nan_for_unused_points() -> None:
+    enc = Encoder(7)
+    m = _parse(enc.trajectory(_prediction(n=3)))
+    assert m.get_msgId() == 332 and m.get_srcSystem() == 7 and m.get_srcComponent() == 191
+    assert m.time_usec == 61_234_567 and m.valid_points == 3
+    assert np.allclose(m.pos_x[:3], [100, 200, 300]) and np.allclose(m.pos_y[:3], [10, 20, 30])
+    assert np.allclose(m.pos_z[:3], [-1, -2, -3])
+    assert np.allclose(m.vel_x[:3], [101, 102, 103])
+    for field in ("pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "vel_z", "pos_yaw"):
+        assert all(math.isnan(v) for v in getattr(m, field)[3:]), field
+    for field in ("acc_x", "acc_y", "acc_z", "vel_yaw"):
+        assert all(math.isnan(v) for v in getattr(m, field)), field
+    assert np.allclose(m.pos_yaw[:3], np.arctan2(10.0, [101, 102, 103]))
+    assert list(m.command) == [0xFFFF] * 5
+
+
+def test_unusable_prediction_is_sent_with_no_valid_points() -> None:
+    m = _parse(Encoder(1).trajectory(_prediction(Status.SETTLING)))
+    assert m.valid_points == 0
+    assert all(math.isnan(v) for v in m.pos_x)
+
+
+def test_alert_severities_are_the_ones_qgroundcontrol_speaks_and_pops_up() -> None:
+    enc = Encoder(1)
+    caution = _parse(enc.alert_text(Alert.CAUTION, "TERRAIN"))
+    warning = _parse(enc.alert_text(Alert.WARNING, "PULL UP"))
+    assert caution.severity == mavlink.MAV_SEVERITY_WARNING and caution.text == "TERRAIN"
+    assert warning.severity == mavlink.MAV_SEVERITY_CRITICAL and warning.text == "PULL UP"
+    # QGroundControl reads aloud severity <= NOTICE, pops up severity <= ERROR.
+    assert SEVERITY[Alert.CAUTION] <= mavlink.MAV_SEVERITY_NOTICE
+    assert SEVERITY[Alert.CAUTION] > mavlink.MAV_SEVERITY_ERROR
+    assert SEVERITY[Alert.WARNING] <= mavlink.MAV_SEVERITY_ERROR
+
+
+def test_long_statustext_is_cut_to_50_bytes() -> None:
+    m = _parse(Encoder(1).statustext(mavlink.MAV_SEVERITY_INFO, "x" * 80))
+    assert m.text == "x" * 50
+
+
+def test_heartbeat_is_an_onboard_controller() -> None:
+    m = _parse(Encoder(3).heartbeat(STATE_ACTIVE))
+    assert m.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+    assert m.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+    assert m.system_status == mavlink.MAV_STATE_ACTIVE
+    assert m.get_srcSystem() == 3 and m.get_srcComponent() == mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+    assert m.get_header().mlen > 0 and m.mavlink_version == 3
+
+
+def test_collision_reports_time_to_breach_and_clearance() -> None:
+    m = _parse(Encoder(1).collision(Alert.WARNING, 4.5, 12.0))
+    assert m.threat_level == mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
+    assert m.action == mavlink.MAV_COLLISION_ACTION_REPORT
+    assert m.time_to_minimum_delta == 4.5 and m.altitude_minimum_delta == 12.0
+    m = _parse(Encoder(1).collision(Alert.CAUTION, None, None))
+    assert math.isnan(m.time_to_minimum_delta)
+
+
+def test_link_package_selects_mavlink2() -> None:
+    import os
+
+    import companion.link  # noqa: F401
+
+    assert os.environ["MAVLINK20"] == "1"
+    assert mavlink.WIRE_PROTOCOL_VERSION == "2.0"
+    assert Encoder(1).heartbeat(STATE_ACTIVE)[0] == 0xFD

@@ -1,0 +1,168 @@
+"""``companion replay``: the tlog through decode -> pipeline -> prediction log, checked
+against the analytic truth of the synthetic turn; deterministic; MAVLink outputs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_link_synth import SteadyTurn, read_tlog_messages, write_turn_tlog
+
+from companion.service.config import load_config
+from companion.service.replay import replay_file
+
+ROOT = Path(__file__).resolve().parents[1]
+F16 = ROOT / "config" / "f16.yaml"
+DURATION_S = 8.0
+
+
+@pytest.fixture(scope="module")
+def turn_log(tmp_path_factory) -> tuple[Path, object]:
+    path = tmp_path_factory.mktemp("replay") / "turn.tlog"
+    truth = write_turn_tlog(path, duration_s=DURATION_S, seed=3, extra_sysid=2)
+    return path, truth
+
+
+def _lines(path: Path) -> list[dict]:
+    return [json.loads(x) for x in path.read_text().splitlines()]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_replay_writes_one_line_per_output_tick_close_to_the_truth(turn_log, tmp_path) -> None:
+    path, truth = turn_log
+    out = tmp_path / "p.jsonl"
+    proc = _run(str(path), "--config", str(F16), "--predictions", str(out))
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    lines = _lines(out)
+    assert len(lines) == summary["lines"]
+    assert abs(len(lines) - DURATION_S * 20) <= 1  # output_rate_hz 20 on the IMU clock
+    assert summary["rejected"] == {"other_vehicle": 400}  # the second vehicle's IMU
+    ok = [r for r in lines if r["status"] == "ok"]
+    assert len(ok) >= len(lines) - 10  # settling takes 3 L samples only
+    assert all(r["pred_ned_m"] is None for r in lines if r["status"] != "ok")
+    turn = SteadyTurn()
+    s_m = turn.speed_mps * np.asarray(ok[0]["horizons_s"])
+    errs = []
+    for r in ok:
+        t = r["t0_us"] + (np.asarray(r["horizons_s"]) * 1e6).astype(np.int64)
+        errs.append(np.linalg.norm(np.asarray(r["pred_ned_m"]) - truth.position_at(t), axis=1))
+        assert np.linalg.norm(np.asarray(r["pos_ned_m"]) - truth.position_at(r["t0_us"])) < 0.5
+        assert r["t_us"] - r["t0_us"] > 0
+    # The link and time base put the state at the right time: once the core has
+    # settled (after its first second), the 1 s point is within 1 % of s, 3 s within 3 %.
+    errs = np.asarray(errs)[20:]
+    assert np.max(errs[:, 0]) < 0.01 * s_m[0], np.max(errs[:, 0])
+    assert np.max(errs[:, 2]) < 0.03 * s_m[2], np.max(errs[:, 2])
+
+
+def test_replay_is_deterministic(turn_log, tmp_path) -> None:
+    path, _ = turn_log
+    config = load_config(F16)
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    replay_file(path, config, a)
+    replay_file(path, config, b)
+    assert a.read_bytes() == b.read_bytes() and a.stat().st_size > 0
+
+
+def test_replay_out_tlog_holds_the_mavlink_outputs(turn_log, tmp_path) -> None:
+    path, _ = turn_log
+    preds, out = tmp_path / "p.jsonl", tmp_path / "out.tlog"
+    summary = replay_file(path, load_config(F16), preds, out)
+    msgs = read_tlog_messages(out)
+    wp = [m for m in msgs if m.get_msgId() == 332]
+    hb = [m for m in msgs if m.get_type() == "HEARTBEAT"]
+    assert len(wp) == summary["lines"]
+    assert abs(len(hb) - DURATION_S) <= 1
+    assert all(m.get_srcComponent() == 191 and m.get_srcSystem() == 1 for m in msgs)
+    lines = _lines(preds)
+    for m, r in zip(wp, lines, strict=True):
+        assert m.time_usec == r["t0_us"]
+        if r["status"] == "ok":
+            assert m.valid_points == 5
+            assert np.allclose(m.pos_x, [p[0] for p in r["pred_ned_m"]], rtol=1e-6, atol=1e-3)
+        else:
+            assert m.valid_points == 0
+    assert hb[-1].system_status == 4  # MAV_STATE_ACTIVE while predicting
+
+
+def test_stamp_jitter_is_absorbed_by_the_regularised_clock(tmp_path) -> None:
+    """HIGHRES_IMU stamped at send time with up to ~6 ms of delay jitter (raw stamps go
+    backwards): regularised, nothing resets and the accuracy is that of the clean log;
+    with the raw stamps the pipeline keeps restarting."""
+    clean, jittered = tmp_path / "clean.tlog", tmp_path / "jit.tlog"
+    truth = write_turn_tlog(clean, duration_s=DURATION_S, seed=4)
+    write_turn_tlog(jittered, duration_s=DURATION_S, seed=4, jitter_us=1500.0)
+
+    def score(log: Path, regularise: bool) -> tuple[dict, float]:
+        cfg = load_config(F16, overrides={"link": {"regularise_imu_clock": regularise,
+                                                   "max_jitter_s": 0.006}})
+        out = tmp_path / "p.jsonl"
+        s = replay_file(log, cfg, out)
+        errs = [np.linalg.norm(np.asarray(r["pred_ned_m"][0]) - truth.position_at(
+            r["t0_us"] + 1_000_000)) for r in _lines(out) if r["status"] == "ok"]
+        return s, float(np.mean(errs))
+
+    s_clean, e_clean = score(clean, True)
+    s_reg, e_reg = score(jittered, True)
+    s_raw, _ = score(jittered, False)
+    assert s_reg["resets"] == {} and s_reg["status"].get("ok", 0) >= s_clean["status"]["ok"] - 2
+    assert e_reg < 1.5 * e_clean + 0.01
+    assert s_raw["resets"].get("backwards", 0) > 3
+    assert s_raw["status"].get("ok", 0) < s_reg["status"]["ok"]
+
+
+def test_replay_of_a_missing_or_empty_log_is_exit_2(tmp_path) -> None:
+    proc = _run(str(tmp_path / "nope.tlog"), "--predictions", str(tmp_path / "p.jsonl"))
+    assert proc.returncode == 2 and "no such file" in proc.stderr
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    proc = _run(str(empty), "--predictions", str(tmp_path / "p.jsonl"))
+    assert proc.returncode == 2 and "no MAVLink messages" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_reboot_in_the_log_resets_and_recovers(tmp_path) -> None:
+    """Two flights spliced: the second's boot time restarts at 60 s (time backwards)."""
+    a, b = tmp_path / "a.tlog", tmp_path / "b.tlog"
+    write_turn_tlog(a, duration_s=3.0, seed=1)
+    write_turn_tlog(b, duration_s=3.0, seed=2)
+    spliced = tmp_path / "s.tlog"
+    spliced.write_bytes(a.read_bytes() + b.read_bytes())
+    out = tmp_path / "p.jsonl"
+    summary = replay_file(spliced, load_config(F16), out)
+    assert summary["resets"] == {"backwards": 1}
+    lines = _lines(out)
+    t0 = [r["t0_us"] for r in lines]
+    back = next(i for i in range(1, len(t0)) if t0[i] < t0[i - 1])
+    assert lines[back]["status"] != "ok"  # settling again after the reset
+    assert any(r["status"] == "ok" for r in lines[back:])
+
+
+def test_unix_time_imu_stamps_are_aligned_with_boot_time_attitude(tmp_path) -> None:
+    """HIGHRES_IMU in UNIX µs, ATTITUDE / LOCAL_POSITION_NED in time_boot_ms: the link maps
+    boot time onto the IMU base (least transport delay), predictions as with boot stamps."""
+    from test_link_synth import UNIX_BASE_US
+
+    boot, unix = tmp_path / "boot.tlog", tmp_path / "unix.tlog"
+    write_turn_tlog(boot, duration_s=4.0, seed=6)
+    write_turn_tlog(unix, duration_s=4.0, seed=6, unix_imu=True)
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    replay_file(boot, load_config(F16), a)
+    replay_file(unix, load_config(F16), b)
+    la, lb = _lines(a), _lines(b)
+    assert len(la) == len(lb) and all(r["t0_us"] > UNIX_BASE_US for r in lb)
+    assert [r["t0_us"] - UNIX_BASE_US for r in lb] == [r["t0_us"] for r in la]
+    ok = [(ra, rb) for ra, rb in zip(la, lb, strict=True) if ra["status"] == "ok"]
+    assert len(ok) > 50 and all(rb["status"] == "ok" for _, rb in ok)
+    diff = max(np.max(np.abs(np.asarray(ra["pred_ned_m"]) - np.asarray(rb["pred_ned_m"])))
+               for ra, rb in ok)
+    assert diff < 1e-6
