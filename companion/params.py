@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from companion.terrain.params import GpwsParams
+
 FT_M = 0.3048  # 1 ft in metres: the paper's feet enter only through this
 
 
@@ -56,3 +58,4 @@ class PipelineParams:
     smoother: SmootherParams = field(default_factory=SmootherParams)
     prediction: PredictionParams = field(default_factory=PredictionParams)
     cones: ConeParams = field(default_factory=ConeParams)
+    gpws: GpwsParams = field(default_factory=GpwsParams)  # ground proximity (with a terrain)

@@ -22,7 +22,8 @@ Intrinsic variables, ``PredictionParams.intrinsics``:
     V (k2 t + k1 b), so the gyros give the torsion exactly in steady flight, free of
     the agility vector, whose d(a_acc)/dt and d2w x R_A terms carry the smoother's
     worst noise.
-  * Steady averaging: in steady flight a_G and w are constant in body axes, so the
+  * Steady averaging (``companion.prediction.intrinsics``, which holds the gyro mode's
+    constants): in steady flight a_G and w are constant in body axes, so the
     helix takes them smoothed over the steady flight so far (Brown's double
     exponential smoothing, memory up to ~1/STEADY_ALPHA_MIN outputs, no lag on a
     linear drift), restarted whenever a component jumps by more than
@@ -32,15 +33,17 @@ Intrinsic variables, ``PredictionParams.intrinsics``:
     roll acceleration about the body x axis the IMU sits on) and is averaged with
     a_G and w (zero mean in steady flight, restarted with them at a transient), so
     K_W stays 1 in steady flight; ``jerk_mps3`` reports this switch value.
-  * Far out (the helix part of the blend): the Frenet helix, weighted by K_W and by
-    exp(-(tilt/AXIS_TILT_RAD)^2) of its axis' tilt from the vertical (steady turns are
-    helices about the vertical, Eq. 3); the rest goes to the vertical-axis helix: the
-    horizontal circle at the heading rate (q sin phi + r cos phi)/cos theta plus the
-    climb rate. Near (transients): the series, its weight (1 - K_W) fading as
-    1/(1 + (h/SERIES_HORIZON_S)^4) with the horizon: a third-order expansion is a
-    short-range predictor.
-  k1_per_m and k2_per_m report the averaged values the helix uses; dk1/ds (series
-  only) still comes from A_G.
+  * Far out (the helix part of the blend): the settling turn of
+    ``companion.prediction.intrinsics`` (a turn about the vertical, Eq. 3, whose heading
+    rate goes from the path's rate to the body's with the path lag, the flight-path
+    rate fading), from the averages with weight K_W times exp(-(tilt/AXIS_TILT_RAD)^2)
+    of the averaged Frenet helix axis' tilt from the vertical, the rest from the
+    instantaneous values plus the heading-rate trend. Near (transients): the series,
+    its weight (1 - K_W) fading as 1/(1 + (h/SERIES_HORIZON_S)^4) with the horizon: a
+    third-order expansion is a short-range predictor.
+  ``helix_pred_ned_m`` is the Frenet helix (Eq. 5) of the averaged intrinsics;
+  k1_per_m and k2_per_m report those averaged values; dk1/ds (series only) still comes
+  from A_G.
 
 Status (``companion.samples.Status``): SETTLING until the smoother has seen 3 L
 samples since the last reset; NO_STATE without attitude and position samples around
@@ -48,6 +51,17 @@ t0, or when either stream is older than ``stale_after_s`` against the newest IMU
 LOW_SPEED below ``min_speed_mps``; BAD_INPUT for the first output after a non-finite
 IMU sample (the smoother restarts). Only OK carries predicted positions; the other
 predictions have NaN arrays.
+
+Ground proximity (``companion.terrain``): with a terrain model (``Pipeline(params,
+terrain)``) and a geodetic origin (``push_origin``, from GPS_GLOBAL_ORIGIN or the
+config), each OK prediction is also evaluated, by the same blend, on the dense grid
+``GroundProximity.path_time_grid()`` (0 .. path_horizon_s every path_dt_s) and that path
+goes to ``GroundProximity.assess``; a prediction that is not OK gets
+``assess_reactive`` (present clearance and the mode 1/2 envelopes) from the newest
+position sample when one is fresh. ``Prediction.alert`` is the latched level,
+``Prediction.gpws`` its ``log_fields()``: without an origin it says ``health:
+"no_origin"``, ``terrain_ok: false`` (never a clearance of zero); without a terrain
+model GPWS is off and ``gpws`` is empty.
 
 Time base: integer µs of the IMU clock. An IMU time that goes backwards resets the
 whole pipeline (reboot, log jump); a gap of up to ``MAX_FILLED_SAMPLES`` missing
@@ -69,17 +83,24 @@ from companion.prediction.baselines import circular_continuation
 from companion.prediction.blend import blend_weight
 from companion.prediction.cones import cone_edges
 from companion.prediction.helix import helix_frenet, helix_frenet_tangent
+from companion.prediction.intrinsics import GyroIntrinsics, vertical_axis_weight
 from companion.prediction.series import series_frenet, series_frenet_tangent
-from companion.samples import AttitudeSample, ImuSample, PositionSample, Prediction, Status
+from companion.samples import (
+    Alert,
+    AttitudeSample,
+    ImuSample,
+    PositionSample,
+    Prediction,
+    Status,
+)
+from companion.terrain.gpws import GroundProximity
+from companion.terrain.ned import NedTerrain
 
 INTRINSICS_MODES = ("paper", "gyro")
 RING_CAPACITY = 128  # attitude / position samples kept (2.5 s at 50 Hz)
 MAX_FILLED_SAMPLES = 3  # missing IMU samples bridged without restarting the smoother
 EDGES_PER_CONE = 4
-STEADY_ALPHA_MIN = 0.1  # gyro mode: steady averages span up to 1/0.1 outputs
-AXIS_TILT_RAD = 0.1  # gyro mode: helix axes tilted this far from the vertical weigh e^-1
 SERIES_HORIZON_S = 1.6  # gyro mode: the series' weight halves at this horizon
-TRANSIENT_SIGMAS = 4.5  # gyro mode: a jump beyond this many noise sigmas ends the average
 _TWO_PI = 2.0 * math.pi
 
 
@@ -156,9 +177,11 @@ class Pipeline:
     Replay and live make the same calls in the same order and get the same outputs.
     """
 
-    def __init__(self, params: PipelineParams) -> None:
+    def __init__(self, params: PipelineParams, terrain: NedTerrain | None = None) -> None:
         if not isinstance(params, PipelineParams):
             raise ValueError(f"params: expected PipelineParams, got {type(params).__name__}")
+        if terrain is not None and not isinstance(terrain, NedTerrain):
+            raise ValueError(f"terrain: expected NedTerrain or None, got {type(terrain).__name__}")
         pp, cp = params.prediction, params.cones
         ra = tuple(float(x) for x in params.imu_offset_body_m)
         if len(ra) != 3 or not all(math.isfinite(x) for x in ra):
@@ -195,6 +218,20 @@ class Pipeline:
         self._imu_period_us = 1e6 / params.smoother.imu_rate_hz
         self._horizons = h
         self._horizons.setflags(write=False)
+        # ground proximity: the blend is evaluated on the output horizons followed by the
+        # GPWS path grid in one pass (everything per horizon below is sized for both)
+        self._terrain = terrain
+        self._gp = GroundProximity(params.gpws) if terrain is not None else None
+        if self._gp is not None:
+            self._path_t = self._gp.path_time_grid()
+            self._path_t.setflags(write=False)
+            hx = np.concatenate([h, self._path_t])
+        else:
+            self._path_t = None
+            hx = h.copy()
+        self._hx = hx
+        nh = h.size
+        self._nh = nh
         self._nan_h3 = np.full((h.size, 3), np.nan)
         self._nan_3 = np.full(3, np.nan)
         self._nan_cones = np.full((steps.size, EDGES_PER_CONE, h.size, 3), np.nan)
@@ -202,18 +239,15 @@ class Pipeline:
         self._n_max = float(cp.n_max)
         self._ra = ra
         self._gyro_mode = pp.intrinsics == "gyro"
-        # noise of the smoothed signals (steady-state smoother covariance): the scale
-        # of the gyro mode's transient detector
+        # gyro mode: its estimator, scaled by the noise of the smoothed signals (the
+        # steady-state smoother covariance at the lag)
         sig_a = math.sqrt(self._smoother.accel_model.smoothed_covariance(self._lag)[0, 0])
         sig_g = self._smoother.gyro_model.smoothed_covariance(self._lag)
         lever = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
-        self._avg_sigma_a = TRANSIENT_SIGMAS * math.hypot(sig_a, math.sqrt(sig_g[1, 1]) * lever)
-        self._avg_sigma_w = TRANSIENT_SIGMAS * math.sqrt(sig_g[0, 0])
+        self._gyro = GyroIntrinsics(hx, sig_a, math.sqrt(sig_g[0, 0]), math.sqrt(sig_g[1, 1]),
+                                    lever) if self._gyro_mode else None
         # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
-        self._series_fade = (1.0 / (1.0 + (h / SERIES_HORIZON_S) ** 4))[:, None]
-        self._avg = [0.0] * 9  # gyro mode: first exponential averages (a_G, w, jerk)
-        self._avg2 = [0.0] * 9  # and the second (Brown's) of a_G and w
-        self._avg_n = 0
+        self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
         self._min_speed = float(pp.min_speed_mps)
         self._straight_accel = float(pp.straight_accel_mps2)
         self._jerk_lo = float(pp.jerk_helix_mps3)
@@ -226,10 +260,10 @@ class Pipeline:
         # scratch for the per-output numbers (the returned arrays are new each time)
         self._pv = np.empty(6)
         self._zero3 = np.zeros(3)
-        self._hel = np.empty((h.size, 3))
-        self._ser = np.empty((h.size, 3))
-        self._hel_t = np.empty((h.size, 3))
-        self._ser_t = np.empty((h.size, 3))
+        self._hel = np.empty((hx.size, 3))
+        self._ser = np.empty((hx.size, 3))
+        self._hel_t = np.empty((hx.size, 3))
+        self._ser_t = np.empty((hx.size, 3))
         self.dropped_attitude = 0
         self.dropped_position = 0
         self.reset()
@@ -253,6 +287,34 @@ class Pipeline:
     def params(self) -> PipelineParams:
         return self._params
 
+    @property
+    def terrain(self) -> NedTerrain | None:
+        """The terrain model and the NED origin in use (None: GPWS off)."""
+        return self._terrain
+
+    @property
+    def path_time_s(self) -> np.ndarray | None:
+        """The GPWS path grid (s after t0), None when GPWS is off."""
+        return self._path_t
+
+    def push_origin(self, lat_deg: float, lon_deg: float, alt_msl_m: float) -> bool:
+        """Set the geodetic origin of the NED frame (GPS_GLOBAL_ORIGIN or the config).
+
+        Returns False (origin unchanged) for a non-finite or out-of-range origin or when
+        GPWS is off; the same origin again is a no-op. Never raises.
+        """
+        t = self._terrain
+        if t is None:
+            return False
+        o = (float(lat_deg), float(lon_deg), float(alt_msl_m))
+        if t.origin == o:
+            return True
+        try:
+            self._terrain = t.with_origin(*o)
+        except ValueError:
+            return False
+        return True
+
     def reset(self) -> None:
         """Forget everything (time jump, reboot, long gap): smoother, buffers, ticks."""
         self._smoother.reset()
@@ -262,7 +324,10 @@ class Pipeline:
         self._last_imu_us: int | None = None
         self._next_tick_us: int | None = None
         self._bad_input = False
-        self._avg_n = 0
+        if self._gyro is not None:
+            self._gyro.reset()
+        if self._gp is not None:
+            self._gp.reset()
 
     # -- inputs ---------------------------------------------------------------------------
     def push_attitude(self, sample: AttitudeSample) -> None:
@@ -323,7 +388,8 @@ class Pipeline:
     def _restart_smoother(self) -> None:
         self._smoother.reset()
         self._k = 0
-        self._avg_n = 0
+        if self._gyro is not None:
+            self._gyro.reset()
 
     def _tick(self, t_us: int, est: tuple[np.ndarray, np.ndarray] | None) -> Prediction | None:
         nxt = self._next_tick_us
@@ -342,9 +408,24 @@ class Pipeline:
         t0_us = int(self._times[(self._k - 1 - self._lag) % (self._lag + 1)])
         return self._predict(t0_us, t_us, est)
 
+    def _reactive_gpws(self, t0_us: int, t_us: int) -> tuple[Alert, dict]:
+        """For a prediction that is not OK: the reactive GPWS check (``assess_reactive``)
+        from the newest position sample when it is fresh; without one ``gpws`` says so."""
+        gp = self._gp
+        if gp is None:
+            return Alert.NONE, {}
+        pos = self._pos
+        if pos.count == 0 or t_us - pos.newest_us > self._stale_us:
+            return Alert.NONE, {"alert": Alert.NONE.value, "reason": "no_state",
+                                "terrain_ok": False}
+        pv = pos.values[pos.head]
+        r = gp.assess_reactive(t0_us, pv[:3], pv[3:], self._terrain)
+        return r.alert, r.log_fields()
+
     def _empty(self, status: Status, t0_us: int, t_us: int) -> Prediction:
         nan = math.nan
         h3 = self._nan_h3
+        alert, gpws = self._reactive_gpws(t0_us, t_us)
         return Prediction(
             status=status, t0_us=t0_us, t_us=t_us, horizons_s=self._horizons,
             pos_ned_m=self._nan_3.copy(), vel_ned_mps=self._nan_3.copy(),
@@ -354,6 +435,7 @@ class Pipeline:
             cones_ned_m=self._nan_cones.copy(),
             baselines_ned_m={"straight": h3.copy(), "const_accel": h3.copy(),
                              "circular": h3.copy()},
+            alert=alert, gpws=gpws,
         )
 
     def _state_at(self, t0_us: int, t_us: int) -> tuple[tuple[float, ...], np.ndarray,
@@ -397,62 +479,6 @@ class Pipeline:
                 pv[3:] = d00 * (a[:3] - b[:3]) / dt_s + d10 * a[3:] + d11 * b[3:]
         return (r, p, y), pv[:3], pv[3:]
 
-    def _steady_average(self, a_b: tuple[float, float, float], w: list[float],
-                        j: tuple[float, float, float]
-                        ) -> tuple[tuple[float, float, float], tuple[float, float, float],
-                                   tuple[float, float, float]]:
-        """Gyro mode: a_G and w (body axes) smoothed over the steady flight so far, and
-        the mean of the switch jerk ``j``.
-
-        In steady flight a_G and w are constant in body axes (the body turns with the
-        path). They go through Brown's double exponential smoothing (s1 = EMA(x),
-        s2 = EMA(s1), level 2 s1 - s2: no lag on a linear drift, such as the slow
-        settling after a maneuver) with alpha = max(1/n, STEADY_ALPHA_MIN), n the
-        outputs since the restart; ``j`` (zero mean when steady) by the EMA alone. A
-        jump of a_G or w beyond TRANSIENT_SIGMAS of the smoother's own noise in any
-        component is a transient: everything restarts from the current values.
-        """
-        s1, s2 = self._avg, self._avg2
-        n = self._avg_n
-        if n:
-            sa, sw = self._avg_sigma_a, self._avg_sigma_w
-            for i in range(3):
-                if abs(a_b[i] - s1[i]) > sa or abs(w[i] - s1[3 + i]) > sw:
-                    n = 0
-                    break
-        if n == 0:
-            s1[0], s1[1], s1[2] = a_b
-            s1[3], s1[4], s1[5] = w
-            s1[6], s1[7], s1[8] = j
-            s2[:] = s1
-            self._avg_n = 1
-        else:
-            n += 1
-            self._avg_n = n
-            alpha = max(1.0 / n, STEADY_ALPHA_MIN)
-            for i in range(3):
-                s1[i] += alpha * (a_b[i] - s1[i])
-                s1[3 + i] += alpha * (w[i] - s1[3 + i])
-                s1[6 + i] += alpha * (j[i] - s1[6 + i])
-            for i in range(6):
-                s2[i] += alpha * (s1[i] - s2[i])
-        lv = [2.0 * s1[i] - s2[i] for i in range(6)]
-        return (lv[0], lv[1], lv[2]), (lv[3], lv[4], lv[5]), (s1[6], s1[7], s1[8])
-
-    @staticmethod
-    def _vertical_axis_weight(fh, k1: float, k2: float) -> float:
-        """exp(-(tilt/AXIS_TILT_RAD)^2), tilt the angle between the helix axis (the Darboux
-        vector k2 t + k1 b) and the vertical; 1 for a straight frame."""
-        if fh.status is not FrenetStatus.OK:
-            return 1.0
-        t, b = fh.t, fh.b
-        a0, a1, a2 = k2 * t[0] + k1 * b[0], k2 * t[1] + k1 * b[1], k2 * t[2] + k1 * b[2]
-        norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        if norm == 0.0:
-            return 1.0
-        tilt = math.acos(min(1.0, abs(a2) / norm))
-        return math.exp(-((tilt / AXIS_TILT_RAD) ** 2))
-
     def _predict(self, t0_us: int, t_us: int, est: tuple[np.ndarray, np.ndarray]
                  ) -> Prediction:
         state = self._state_at(t0_us, t_us)
@@ -481,7 +507,7 @@ class Pipeline:
             ddp, ddq, ddr = d2w
             j_sw = (j_b[0] + ddq * za - ddr * ya, j_b[1] + ddr * xa - ddp * za,
                     j_b[2] + ddp * ya - ddq * xa)
-            a_avg, w_avg, (j0, j1, j2) = self._steady_average(a_b, w, j_sw)
+            a_avg, w_avg, (j0, j1, j2) = self._gyro.average.update(a_b, w, j_sw)
         else:
             j0, j1, j2 = j_b
         jerk = math.sqrt(j0 * j0 + j1 * j1 + j2 * j2)
@@ -496,7 +522,8 @@ class Pipeline:
         elif self._gyro_mode:
             k2 = torsion_from_rotation(v, _rot(R, w))
             dk1 = fs.dk1_ds_per_m2
-            fh = frenet_state(v, _rot(R, a_avg), A_n, self._min_speed, self._straight_accel)
+            a_avg_n = _rot(R, a_avg)
+            fh = frenet_state(v, a_avg_n, A_n, self._min_speed, self._straight_accel)
             k1h = fh.k1_per_m
             k2h = torsion_from_rotation(v, _rot(R, w_avg)) if fh.status is FrenetStatus.OK \
                 else 0.0
@@ -506,8 +533,8 @@ class Pipeline:
             fh = fs
             k1h, k2h = k1, k2
         speed = fs.speed_mps
-        h = self._horizons
-        s = speed * h
+        h, hx, nh = self._horizons, self._hx, self._nh
+        s = speed * hx
         hel, ser, hel_t, ser_t = self._hel, self._ser, self._hel_t, self._ser_t
         if straight:
             hel[:] = 0.0
@@ -534,35 +561,44 @@ class Pipeline:
         hel_tn = hel_t @ Fh
         ser_tn = ser_t @ F
         psi_dot = turn_rate_radps(roll, pitch, w[1], w[2])
-        d_circ = circular_continuation(self._zero3, vel, psi_dot, h)
+        d_circ = circular_continuation(self._zero3, vel, psi_dot, hx)
         if self._gyro_mode and not straight:
-            # far out: the Frenet helix while its axis is vertical (a steady turn, Eq. 3),
-            # else and in transients the vertical-axis helix; near: the series in transients
-            wf = kw * self._vertical_axis_weight(fh, k1h, k2h)
-            if wf < 1.0:
-                circ_t = _circle_tangent(vel, psi_dot, h)
-                d_long = wf * d_hel + (1.0 - wf) * d_circ
-                long_t = wf * hel_tn + (1.0 - wf) * circ_t
-            else:
-                d_long, long_t = d_hel, hel_tn
+            # far out: the settling turn, from the steady averages while the averaged
+            # helix is a steady turn's (K_W = 1, axis vertical, Eq. 3), else from the
+            # instantaneous values and the heading-rate trend; near: the series in
+            # transients
+            wf = kw
+            if fh.status is FrenetStatus.OK:
+                wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
+            d_long, long_t = self._gyro.far_path(vel, speed, roll, pitch, a_avg_n, w_avg,
+                                                 a_n, w, dw, psi_dot, wf)
             ws = (1.0 - kw) * self._series_fade
             wh = 1.0 - ws
         else:
             d_long, long_t = d_hel, hel_tn
             wh, ws = kw, 1.0 - kw
-        d_ned = wh * d_long + ws * d_ser
+        d_all = wh * d_long + ws * d_ser  # (H + M, 3): output horizons, then the GPWS grid
+        d_ned = d_all[:nh]
         pred = d_ned + pos0
         Rm = np.array(R).reshape(3, 3)
         pred_body = d_ned @ Rm
-        pred_vel = speed * (wh * long_t + ws * ser_tn)
-        helix_ned = d_hel + pos0
-        series_ned = d_ser + pos0
+        if isinstance(wh, np.ndarray):
+            pred_vel = speed * (wh[:nh] * long_t[:nh] + ws[:nh] * ser_tn[:nh])
+        else:
+            pred_vel = speed * (wh * long_t[:nh] + ws * ser_tn[:nh])
+        helix_ned = d_hel[:nh] + pos0
+        series_ned = d_ser[:nh] + pos0
         a_arr = np.array(a_n)
         hh = h[:, None]
         straight_bl = pos0 + hh * vel
         const_acc = straight_bl + (0.5 * hh * hh) * a_arr
-        circular = d_circ + pos0
+        circular = d_circ[:nh] + pos0
         cones = cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max)
+        alert, gpws = Alert.NONE, {}
+        if self._gp is not None:
+            r = self._gp.assess(t0_us, pos0, vel, a_arr, np.array((roll, pitch, yaw)),
+                                self._path_t, d_all[nh:] + pos0, kw, self._terrain)
+            alert, gpws = r.alert, r.log_fields()
         return Prediction(
             status=Status.OK, t0_us=t0_us, t_us=t_us, horizons_s=h,
             pos_ned_m=pos0.copy(), vel_ned_mps=vel.copy(),
@@ -571,20 +607,8 @@ class Pipeline:
             dk1_ds_per_m2=dk1, kw=kw, jerk_mps3=jerk, straight=straight, cones_ned_m=cones,
             baselines_ned_m={"straight": straight_bl, "const_accel": const_acc,
                              "circular": circular},
+            alert=alert, gpws=gpws,
         )
-
-
-def _circle_tangent(vel: np.ndarray, turn_rate_radps: float, h: np.ndarray) -> np.ndarray:
-    """Unit tangents (H, 3) along the vertical-axis helix of ``circular_continuation``:
-    the horizontal velocity turned by psi' h, the vertical speed kept."""
-    c, sn = np.cos(turn_rate_radps * h), np.sin(turn_rate_radps * h)
-    vn, ve, vd = float(vel[0]), float(vel[1]), float(vel[2])
-    speed = math.sqrt(vn * vn + ve * ve + vd * vd)
-    tan = np.empty((h.size, 3))
-    tan[:, 0] = (vn * c - ve * sn) / speed
-    tan[:, 1] = (ve * c + vn * sn) / speed
-    tan[:, 2] = vd / speed
-    return tan
 
 
 def _rot(R: tuple[float, ...], x: tuple[float, float, float] | list[float]

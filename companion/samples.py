@@ -99,4 +99,4 @@ class Prediction:
     cones_ned_m: np.ndarray  # (C, E, H, 3) edge paths of the cones of feasible positions
     baselines_ned_m: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (H, 3)
     alert: Alert = Alert.NONE
-    gpws: dict[str, float | None] = field(default_factory=dict)
+    gpws: dict[str, float | int | bool | str | None] = field(default_factory=dict)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -39,6 +40,13 @@ def _us(t_s: float) -> int:
     return round(t_s * 1e6)
 
 
+# the look-aheads and the constant buffer the analytic cases below were laid out for (the
+# defaults before the scenario suite tuned caution_lookahead_steady_s to 22 s,
+# warning_lookahead_transient_s to 12 s and the buffer growth to 0.05 m/s^2)
+LOOKAHEADS_V0 = {"caution_lookahead_steady_s": 30.0, "warning_lookahead_transient_s": 10.0,
+                 "buffer_growth_mps2": 0.0}
+
+
 def _level_euler(vel):
     return np.array([0.0, math.atan2(-vel[2], math.hypot(vel[0], vel[1])), 0.0])
 
@@ -49,7 +57,7 @@ def _straight(gp, ts, pos, vel, t, kw=1.0, terrain=FLAT):
 
 
 def test_straight_descent_raises_caution_then_warning_at_the_analytic_times():
-    params = GpwsParams()
+    params = GpwsParams(**LOOKAHEADS_V0)
     gp = GroundProximity(params)
     t = path_time_grid(params)
     vel = np.array([20.0, 0.0, 10.0])  # 10 m/s down, slow over the ground (little curvature)
@@ -96,7 +104,7 @@ def test_level_pass_over_a_ridge_alerts_only_below_its_crest_plus_buffer():
     ridge = 400.0 * np.exp(-(((north_m - 2000.0) / 500.0) ** 2))
     terrain = NedTerrain(GeodeticGrid(lat, lon, np.repeat(ridge[:, None], 11, axis=1)),
                          (46.0, 7.0, ORIGIN_ALT))
-    params = GpwsParams(mode1_enabled=False, mode2_enabled=False)
+    params = GpwsParams(mode1_enabled=False, mode2_enabled=False, buffer_growth_mps2=0.0)
     t = path_time_grid(params)
     vel = np.array([100.0, 0.0, 0.0])
     high = assess_path(params, 0, np.array([0.0, 0.0, ORIGIN_ALT - 460.0]), vel, ZERO, ZERO, t,
@@ -127,7 +135,7 @@ def _pull_up(t, h0, V, g0, g1, w):
 
 
 def test_pull_up_that_clears_raises_nothing_where_straight_line_would():
-    params = GpwsParams()
+    params = GpwsParams(**LOOKAHEADS_V0)
     gp = GroundProximity(params)
     t = path_time_grid(params)
     V, g0, g1, w, h0 = 60.0, math.radians(-15.0), math.radians(10.0), 0.15, 400.0
@@ -144,7 +152,7 @@ def test_pull_up_that_clears_raises_nothing_where_straight_line_would():
 
 def test_alert_clears_after_hold_and_clear_times():
     params = GpwsParams(alert_hold_s=3.0, alert_clear_s=2.0, mode1_enabled=False,
-                        mode2_enabled=False)
+                        mode2_enabled=False, **LOOKAHEADS_V0)
     gp = GroundProximity(params)
     t = path_time_grid(params)
     pos = np.array([0.0, 0.0, ORIGIN_ALT - 300.0])
@@ -184,7 +192,7 @@ def test_latch_resets_when_the_clock_goes_back():
 
 
 def test_no_chatter_when_the_path_oscillates_at_the_buffer():
-    params = GpwsParams()
+    params = GpwsParams(buffer_growth_mps2=0.0)
     gp = GroundProximity(params)
     t = path_time_grid(params)
     vel = np.array([80.0, 0.0, 0.0])
@@ -234,7 +242,7 @@ def test_time_to_last_escape_decreases_one_second_per_second_in_a_dive():
 
 
 def test_lookahead_follows_the_maneuver_state():
-    params = GpwsParams()
+    params = GpwsParams(**LOOKAHEADS_V0)
     assert params.lookaheads_s(1.0) == (30.0, 15.0)
     assert params.lookaheads_s(0.0) == (15.0, 10.0)
     assert params.lookaheads_s(0.5) == (22.5, 12.5)
@@ -267,10 +275,22 @@ def test_mode2_terrain_closure_caution_then_warning():
     level, _ = envelope_alert(params, pos, vel, terrain, mode2_inside_for_s=2.0)
     assert level is Alert.WARNING
     t = path_time_grid(params)
-    r = assess_path(params, 0, pos, vel, ZERO, ZERO, t, straight_line_path(pos, vel, t), 1.0,
+    full = replace(params, mode2_top_with_prediction_m=2000.0)  # no reduction with the path
+    r = assess_path(full, 0, pos, vel, ZERO, ZERO, t, straight_line_path(pos, vel, t), 1.0,
                     terrain)
     assert abs(r.closure_rate_mps - 20.0 * 111_150.0 / 111_194.9) < 0.1
     assert abs(r.height_agl_m - 300.0) < 0.5 and r.mode2_inside and r.mode1_level == 0
+    # with the path checked against known terrain the mode 2 top drops to
+    # mode2_top_with_prediction_m: 0 by default (mode 2 off), 240 m (789 ft) here
+    low = pos + np.array([0.0, 0.0, 100.0])  # 200 m above the slope
+    for p, h, inside in ((params, pos, False), (params, low, False),
+                         (replace(params, mode2_top_with_prediction_m=240.0), pos, False),
+                         (replace(params, mode2_top_with_prediction_m=240.0), low, True)):
+        r = assess_path(p, 0, h, vel, ZERO, ZERO, t, straight_line_path(h, vel, t), 1.0, terrain)
+        assert r.mode2_inside is inside
+    # without a path (the reactive check) the full envelope applies
+    gp = GroundProximity(params)
+    assert gp.assess_reactive(0, pos, vel, terrain).mode2_inside
     env = EnvelopeBaseline(params)
     seq = [env.step(_us(0.1 * k), pos, vel, terrain) for k in range(40)]
     first_warning = next(k for k, a in enumerate(seq) if a is Alert.WARNING)
@@ -369,7 +389,7 @@ def test_params_are_validated_by_name():
 
 
 def test_result_fields_for_the_log_and_the_link():
-    params = GpwsParams()
+    params = GpwsParams(buffer_growth_mps2=0.0)
     t = path_time_grid(params)
     vel = np.array([20.0, 0.0, 10.0])
     pos = np.array([0.0, 0.0, ORIGIN_ALT - 130.0])  # breach in 10 s

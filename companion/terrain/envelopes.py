@@ -81,16 +81,22 @@ def mode2_top_m(speed_mps: np.ndarray, scale: float = 1.0) -> np.ndarray:
 
 
 def mode2_inside(height_agl_m: np.ndarray, closure_rate_mps: np.ndarray,
-                 speed_mps: np.ndarray, scale: float = 1.0) -> np.ndarray:
+                 speed_mps: np.ndarray, scale: float = 1.0,
+                 top_m: float | None = None) -> np.ndarray:
     """True where (h, closure rate) is inside the mode 2A envelope.
 
     ``closure_rate_mps`` is the rate at which the height above terrain decreases
-    (descent rate plus the rise of the terrain under the track).
+    (descent rate plus the rise of the terrain under the track). ``top_m`` (already
+    scaled) lowers the upper limit further: 965-1176-601 Rev D, 1.3.1.2, reduces the mode
+    2 envelope "to the TSO minimums" when the forward-looking terrain alerting is
+    available and of high integrity (the mode 2B top is 789 ft).
     """
     h = np.asarray(height_agl_m, dtype=np.float64)
     c = np.asarray(closure_rate_mps, dtype=np.float64)
     ceiling = np.minimum(np.minimum(scale * M2_LOW_H0_M + M2_LOW_SLOPE_S * c,
                                     scale * M2_UP_H0_M + M2_UP_SLOPE_S * c),
                          mode2_top_m(speed_mps, scale))
+    if top_m is not None:
+        ceiling = np.minimum(ceiling, top_m)
     with np.errstate(invalid="ignore"):
         return (h >= scale * M2_MIN_H_M) & (h <= ceiling)

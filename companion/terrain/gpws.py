@@ -167,13 +167,19 @@ def _probe_point(pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
 
 
 def envelope_levels(params: GpwsParams, height_agl_m: float | None, descent_rate_mps: float,
-                    closure_rate_mps: float | None, speed_mps: float) -> tuple[int, bool]:
-    """(mode 1 level 0/1/2, inside the mode 2 envelope) for the present state."""
+                    closure_rate_mps: float | None, speed_mps: float,
+                    with_prediction: bool = False) -> tuple[int, bool]:
+    """(mode 1 level 0/1/2, inside the mode 2 envelope) for the present state;
+    ``with_prediction``: the predicted path is checked against known terrain, the mode 2
+    top is lowered to ``mode2_top_with_prediction_m``."""
     if height_agl_m is None:
         return 0, False
     m1 = int(mode1_level(height_agl_m, descent_rate_mps, params.envelope_scale)) \
         if params.mode1_enabled else 0
-    m2 = bool(mode2_inside(height_agl_m, closure_rate_mps, speed_mps, params.envelope_scale)) \
+    top = params.envelope_scale * params.mode2_top_with_prediction_m if with_prediction \
+        else None
+    m2 = bool(mode2_inside(height_agl_m, closure_rate_mps, speed_mps, params.envelope_scale,
+                           top)) \
         if params.mode2_enabled and closure_rate_mps is not None else False
     return m1, m2
 
@@ -229,13 +235,16 @@ def _escape_search(params: GpwsParams, t: np.ndarray, path: np.ndarray, clr: np.
 def assess_path(params: GpwsParams, t_us: int, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
                 acc_ned_mps2: np.ndarray, euler_rad: np.ndarray, path_t_s: np.ndarray,
                 path_ned_m: np.ndarray, kw: float, terrain: NedTerrain,
-                mode2_inside_for_s: float = 0.0, escapes: bool = True) -> GpwsResult:
+                mode2_inside_for_s: float = 0.0, escapes: bool = True,
+                known_escape: tuple[float | None, str | None] | None = None) -> GpwsResult:
     """Raw ground-proximity level of one state and its predicted path (no hysteresis).
 
     ``path_t_s`` (M,) increasing, from the state's time (0); ``path_ned_m`` (M, 3) the
     predicted c.g. positions on it; ``kw`` the blend weight (1 steady .. 0 transient).
     ``mode2_inside_for_s`` is how long the state has been inside the mode 2 envelope
-    before this call (the stateful caller tracks it). Never raises for a data condition.
+    before this call (the stateful caller tracks it). ``known_escape`` (time to the last
+    escape, its name), when given, stands in for the escape search (the caller's
+    extrapolation of a recent one). Never raises for a data condition.
     """
     pos = np.asarray(pos_ned_m, dtype=np.float64).reshape(3)
     vel = np.asarray(vel_ned_mps, dtype=np.float64).reshape(3)
@@ -259,8 +268,6 @@ def assess_path(params: GpwsParams, t_us: int, pos_ned_m: np.ndarray, vel_ned_mp
     if health is TerrainHealth.NO_ORIGIN:
         return _empty(t_us, "no_origin", health, float(vel[2]), caution_s, warning_s)
     rx = _reactive(vel, float(clr_all[0]), bool(ok_all[0]), float(clr_all[1]), bool(ok_all[1]))
-    m1, m2 = envelope_levels(params, rx.height_agl_m, rx.descent_rate_mps, rx.closure_rate_mps,
-                             rx.speed_mps)
 
     clr, ok = clr_all[2:], ok_all[2:]
     usable = int(np.argmin(ok)) if not ok.all() else ok.size  # up to the first unknown point
@@ -269,8 +276,14 @@ def assess_path(params: GpwsParams, t_us: int, pos_ned_m: np.ndarray, vel_ned_mp
     if into.size:  # beyond the impact the path means nothing: stop at its first sample
         in_caution[into[0] + 1:] = False
     terrain_ok = bool(ok_all[0]) and (usable == ok.size or t[usable] > caution_s)
+    m1, m2 = envelope_levels(params, rx.height_agl_m, rx.descent_rate_mps, rx.closure_rate_mps,
+                             rx.speed_mps, with_prediction=escapes and t.size > 1 and terrain_ok)
 
-    t_breach = first_breach_s(t[:usable], clr[:usable], params.clearance_buffer_m) \
+    # the buffer grows with the horizon by the drift of an unmodelled normal acceleration
+    # (buffer_growth_mps2): the prediction's own uncertainty, 1/2 a t^2
+    growth = 0.5 * params.buffer_growth_mps2
+    clr_b = clr[:usable] - growth * (t[:usable] * t[:usable]) if growth > 0.0 else clr[:usable]
+    t_breach = first_breach_s(t[:usable], clr_b, params.clearance_buffer_m) \
         if usable > 0 else None
     if in_caution.any():
         cw = clr[:usable][in_caution]
@@ -280,7 +293,9 @@ def assess_path(params: GpwsParams, t_us: int, pos_ned_m: np.ndarray, vel_ned_mp
         min_clr = t_min = None
 
     t_last = esc_name = None
-    if escapes and t_breach is not None and usable >= 1:
+    if escapes and t_breach is not None and usable >= 1 and known_escape is not None:
+        t_last, esc_name = known_escape
+    elif escapes and t_breach is not None and usable >= 1:
         bank, nz = bank_and_load_factor(vel, acc, eul)
         t_last, esc_name, esc_ok = _escape_search(params, t, path, clr, usable, t_breach, vel,
                                                   bank, nz, terrain)
@@ -413,14 +428,34 @@ class GroundProximity:
         self.params = params
         self._latch = AlertLatch(params.alert_hold_s, params.alert_clear_s)
         self._mode2 = _Mode2Timer()
+        self._escape_us = round(params.escape_interval_s * 1e6)
+        self._esc: tuple[int, float | None, str | None] | None = None
 
     def reset(self) -> None:
         self._latch.reset()
         self._mode2.reset()
+        self._esc = None
 
     @property
     def alert(self) -> Alert:
         return self._latch.level
+
+    def _known_escape(self, t_us: int) -> tuple[float | None, str | None] | None:
+        """The last escape search carried forward (its time to the last escape less the
+        time since), while it is younger than ``escape_interval_s`` and its answer is not
+        near the warning threshold; None: search again."""
+        e = self._esc
+        if e is None or self._escape_us <= 0:
+            return None
+        dt_us = t_us - e[0]
+        if not 0 <= dt_us < self._escape_us:
+            return None
+        if e[1] is None:
+            return None, e[2]
+        t_last = e[1] - dt_us * 1e-6
+        if t_last <= self.params.escape_margin_s + self.params.escape_interval_s:
+            return None
+        return t_last, e[2]
 
     def path_time_grid(self) -> np.ndarray:
         return path_time_grid(self.params)
@@ -433,8 +468,16 @@ class GroundProximity:
         See ``assess_path`` for the arguments; ``alert`` of the result has the hysteresis.
         """
         inside_for = self._mode2.inside_for_s(t_us)
+        known = self._known_escape(t_us) if np.size(path_t_s) > 1 else None
         r = assess_path(self.params, t_us, pos_ned_m, vel_ned_mps, acc_ned_mps2, euler_rad,
-                        path_t_s, path_ned_m, kw, terrain, mode2_inside_for_s=inside_for)
+                        path_t_s, path_ned_m, kw, terrain, mode2_inside_for_s=inside_for,
+                        known_escape=known)
+        if known is None:  # a fresh search (or none needed: no breach on the path)
+            searched = r.time_to_breach_s is not None and np.size(path_t_s) > 1 \
+                and r.health is not TerrainHealth.NO_ORIGIN
+            self._esc = (int(t_us), r.time_to_last_escape_s, r.escape) if searched else None
+        elif r.time_to_breach_s is None:
+            self._esc = None
         self._mode2.update(t_us, r.mode2_inside)
         level = self._latch.step(t_us, r.raw_alert)
         if level is r.alert:

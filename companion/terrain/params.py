@@ -17,10 +17,13 @@ class GpwsParams:
     """
 
     clearance_buffer_m: float = 30.0  # alert when the path comes closer than this to terrain
-    caution_lookahead_steady_s: float = 30.0
+    # the buffer grows along the predicted path as 1/2 a t^2 (t after the state): the drift
+    # of an unmodelled normal acceleration a, the prediction's uncertainty (5 m at 14 s)
+    buffer_growth_mps2: float = 0.05
+    caution_lookahead_steady_s: float = 22.0
     caution_lookahead_transient_s: float = 15.0
     warning_lookahead_steady_s: float = 15.0
-    warning_lookahead_transient_s: float = 10.0
+    warning_lookahead_transient_s: float = 12.0
     path_dt_s: float = 0.25  # step of the predicted path and of the escape paths
     reaction_delay_s: float = 1.0  # pilot/autopilot delay before an escape starts
     n_max: float = 4.0  # escape pull load factor
@@ -32,16 +35,28 @@ class GpwsParams:
     escape_search_s: float = 15.0  # latest escape start delay searched
     escape_delay_step_s: float = 1.0  # step of the escape start-delay search
     escape_margin_s: float = 2.0  # WARNING when the last escape is this close or closed
+    # the escape search runs at most this often; between, its time to the last escape is
+    # carried forward (less the time since), except near escape_margin_s. 0: every output
+    escape_interval_s: float = 0.25
     alert_hold_s: float = 3.0  # an alert level holds at least this long
     alert_clear_s: float = 2.0  # and lowers only after its cause has been absent this long
     mode1_enabled: bool = True
     mode2_enabled: bool = True
     envelope_scale: float = 1.0  # scale of the mode 1/2 envelopes' heights and speeds
     mode2_pull_up_after_s: float = 2.0  # mode 2 caution becomes a warning after this
+    # upper limit of the mode 2 envelope (times envelope_scale) while the predicted path
+    # is checked against known terrain. EGPWS lowers mode 2 "to the TSO minimums" when its
+    # terrain alerting is available (965-1176-601 Rev D, 1.3.1.2; the mode 2B top is
+    # 789 ft, 240 m). Here the closure rate comes from the same terrain model as the path
+    # check (no radio altimeter), so with a valid prediction mode 2 adds no independent
+    # information, only nuisances over steep ridges that the path clears: default 0, mode 2
+    # only while there is no prediction; >= 747 m: the full envelope always.
+    mode2_top_with_prediction_m: float = 0.0
 
     def __post_init__(self) -> None:
         checks: dict[str, tuple[float, float]] = {
             "clearance_buffer_m": (0.0, 2000.0),
+            "buffer_growth_mps2": (0.0, 10.0),
             "caution_lookahead_steady_s": (0.5, 300.0),
             "caution_lookahead_transient_s": (0.5, 300.0),
             "warning_lookahead_steady_s": (0.5, 300.0),
@@ -57,10 +72,12 @@ class GpwsParams:
             "escape_search_s": (0.0, 300.0),
             "escape_delay_step_s": (0.05, 10.0),
             "escape_margin_s": (0.0, 60.0),
+            "escape_interval_s": (0.0, 5.0),
             "alert_hold_s": (0.0, 60.0),
             "alert_clear_s": (0.0, 60.0),
             "envelope_scale": (0.01, 10.0),
             "mode2_pull_up_after_s": (0.0, 60.0),
+            "mode2_top_with_prediction_m": (0.0, 2000.0),
         }
         for f in fields(self):
             value = getattr(self, f.name)
