@@ -1,0 +1,429 @@
+"""Gyro-mode intrinsic variables and the far-range path they predict.
+
+The paper's helix (Eq. 5) takes k1, k2 from Eq. 2, i.e. from the agility vector: the
+derivative of the acceleration and the second derivative of the gyro signals through the
+IMU lever arm, the noisiest outputs of the smoother. Gyro mode keeps the paper's
+structure (a long-range steady-flight predictor, the series of Eq. 6 in transients, the
+blend K_W) and estimates what the far part needs without differentiating:
+
+``SteadyAverage``
+    In steady flight a_G and w are constant in body axes (the body turns with the
+    path), so they are averaged over the steady flight so far: Brown's double
+    exponential smoothing (no lag on a slow linear drift), restarted at a transient
+    (a jump beyond ``TRANSIENT_SIGMAS`` of the smoother's own noise).
+
+``settling_turn``
+    The far-range path: a turn about the vertical (a steady turn is a helix about the
+    vertical, Eq. 3) whose heading rate starts at the path's own rate chi'_p (from
+    a_G: the true curvature now) and converges, with the path lag ``PATH_LAG_S``, to
+    the body's heading rate psi' (from the gyros). The body leads the path: the flight
+    path follows the attitude with the aerodynamic lag, so a difference between the
+    two is the turn rate still settling after a maneuver. The flight-path angle rate
+    gamma'_p (from a_G) fades with the same lag instead of being held: a constant
+    gamma' is a loop, which a trimmed aircraft does not fly; the pull-ups and
+    push-overs that gamma' shows settle. In transients the body heading rate's own
+    trend psi'' (from the gyro derivative of the smoother, no second differentiation)
+    is carried for ``TREND_S``, less when the bank rate is already decaying (the roll
+    stops in |phi'/phi''|).
+
+Every correction that an estimate cannot tell from its noise is shrunk to zero:
+x -> x (1 - exp(-(x / (k sigma))^2)), ``k = SIGNIFICANCE_SIGMAS`` and sigma the smoother's
+steady-state noise of that quantity, so steady and straight flight get no spurious
+curvature, trend or pull-up while real ones pass nearly unchanged.
+
+``GyroIntrinsics`` composes these for the pipeline: ``average`` once per output, then
+``far_path`` with the steady weight (K_W times the vertical-axis weight of the
+averaged Frenet helix) that blends the steady model (averages) with the transient one
+(instantaneous values with the trend).
+
+Units SI; NED vectors (north, east, down); heading chi = atan2(v_e, v_n), flight-path
+angle gamma = atan2(-v_d, |v_h|) (positive climbing).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.prediction.helix import SMALL_N
+
+STEADY_ALPHA_MIN = 0.1  # steady averages span up to 1/0.1 outputs
+TRANSIENT_SIGMAS = 4.5  # a jump beyond this many noise sigmas ends the steady average
+AXIS_TILT_RAD = 0.1  # helix axes tilted this far from the vertical weigh e^-1
+PATH_LAG_S = 1.0  # the path's rates converge to the body's with this time constant
+TREND_S = 0.5  # the heading-rate trend of a transient is carried this long
+SIGNIFICANCE_SIGMAS = 2.0  # corrections below ~this many noise sigmas are shrunk away
+GRID_DT_S = 0.025  # integration step of the far-range path (trapezoid)
+_MIN_VH_MPS = 1e-3
+
+
+def significant(x: float, sigma: float) -> float:
+    """x (1 - exp(-(x/sigma)^2)): x itself where |x| >> sigma (exactly, to rounding, beyond
+    ~6 sigma), ~x^3/sigma^2 (-> 0) where |x| << sigma."""
+    if sigma <= 0.0:
+        return x
+    u = x / sigma
+    return -x * math.expm1(-u * u)
+
+
+def vertical_axis_helix(vel_ned_mps, rate_radps: float, horizons_s: np.ndarray) -> np.ndarray:
+    """Displacements (H, 3) along the horizontal circle at heading rate ``rate_radps`` with
+    the current horizontal velocity plus the current vertical speed (the same path as
+    ``baselines.circular_continuation``), exact to rounding for any rate including 0."""
+    h = horizons_s
+    vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
+    if h.size <= SMALL_N:  # plain floats, the same operations
+        rate = float(rate_radps)
+        hs = h.tolist()
+        vals: list[float] = []
+        if abs(rate) * (hs[-1] if len(hs) == 1 else max(hs)) < 1e-3:
+            for hi in hs:
+                u = rate * hi
+                u2 = u * u
+                S = hi * (1.0 - u2 * (1.0 / 6.0 - u2 / 120.0))
+                C = hi * u * (0.5 - u2 * (1.0 / 24.0 - u2 / 720.0))
+                vals += (vn * S - ve * C, ve * S + vn * C, vd * hi)
+        else:
+            c2 = 2.0 / rate
+            for hi in hs:
+                u = rate * hi
+                S = math.sin(u) / rate
+                C = math.sin(0.5 * u)
+                C = C * (C * c2)
+                vals += (vn * S - ve * C, ve * S + vn * C, vd * hi)
+        return np.array(vals).reshape(len(hs), 3)
+    u = rate_radps * h
+    if abs(rate_radps) * float(h[-1] if h.size == 1 else h.max()) < 1e-3:
+        u2 = u * u
+        S = h * (1.0 - u2 * (1.0 / 6.0 - u2 / 120.0))  # sin(u)/rate
+        C = h * u * (0.5 - u2 * (1.0 / 24.0 - u2 / 720.0))  # (1 - cos u)/rate
+    else:
+        S = np.sin(u) / rate_radps
+        C = np.sin(0.5 * u)
+        C *= C * (2.0 / rate_radps)
+    out = np.empty((h.size, 3))
+    out[:, 0] = vn * S - ve * C
+    out[:, 1] = ve * S + vn * C
+    out[:, 2] = vd * h
+    return out
+
+
+def path_rates(vel_ned_mps, acc_ned_mps2) -> tuple[float, float]:
+    """(chi', gamma') of the flight path, rad/s, from the c.g. velocity and acceleration.
+
+    chi' = (v_n a_e - v_e a_n) / v_h^2; gamma' = (-v_h a_d + v_d v_h') / |V|^2. chi' is 0
+    when the path is vertical (heading undefined)."""
+    vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
+    an, ae, ad = float(acc_ned_mps2[0]), float(acc_ned_mps2[1]), float(acc_ned_mps2[2])
+    vh2 = vn * vn + ve * ve
+    v2 = vh2 + vd * vd
+    if v2 <= 0.0:
+        return 0.0, 0.0
+    vh = math.sqrt(vh2)
+    if vh < _MIN_VH_MPS:
+        return 0.0, -ad * 0.0
+    vh_dot = (vn * an + ve * ae) / vh
+    return (vn * ae - ve * an) / vh2, (-vh * ad + vd * vh_dot) / v2
+
+
+def heading_rate_trend(roll: float, pitch: float, omega_body_radps, domega_body_radps2
+                       ) -> tuple[float, float, float]:
+    """(psi'', phi', phi'') from the body rates and their derivative (smoother outputs).
+
+    psi' = (q sin phi + r cos phi)/cos theta; with theta' neglected,
+    psi'' = (q' sin phi + r' cos phi + phi' (q cos phi - r sin phi))/cos theta,
+    phi' = p + (q sin phi + r cos phi) tan theta, phi'' ~ p'. Zeros for a vertical
+    attitude."""
+    ct = math.cos(pitch)
+    if abs(ct) < 1e-6:
+        return 0.0, 0.0, 0.0
+    p, q, r = float(omega_body_radps[0]), float(omega_body_radps[1]), float(omega_body_radps[2])
+    dp, dq, dr = (float(domega_body_radps2[0]), float(domega_body_radps2[1]),
+                  float(domega_body_radps2[2]))
+    cr, sr = math.cos(roll), math.sin(roll)
+    phi_dot = p + (q * sr + r * cr) * math.sin(pitch) / ct
+    psi_ddot = (dq * sr + dr * cr + phi_dot * (q * cr - r * sr)) / ct
+    return psi_ddot, phi_dot, dp
+
+
+class HorizonGrid:
+    """Integration grid for ``settling_turn``: 0, then steps of at most ``dt_s`` landing on
+    every horizon. ``tau_s`` (G,), ``index`` (H,) of each horizon in it; the path-lag
+    factor T (1 - e^(-tau/T)) is precomputed."""
+
+    def __init__(self, horizons_s: np.ndarray, dt_s: float = GRID_DT_S,
+                 path_lag_s: float = PATH_LAG_S) -> None:
+        h = np.asarray(horizons_s, dtype=np.float64)
+        if h.ndim != 1 or h.size == 0 or not np.all(np.isfinite(h)) or np.any(h < 0):
+            raise ValueError(f"horizons_s: expected finite times >= 0, got {horizons_s!r}")
+        if not (math.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f"dt_s: must be > 0, got {dt_s!r}")
+        if not (math.isfinite(path_lag_s) and path_lag_s > 0):
+            raise ValueError(f"path_lag_s: must be > 0, got {path_lag_s!r}")
+        knots = np.unique(np.concatenate([[0.0], h]))
+        parts = [np.zeros(1)]
+        for i in range(knots.size - 1):
+            a, b = float(knots[i]), float(knots[i + 1])
+            n = max(1, math.ceil((b - a) / dt_s - 1e-9))
+            parts.append(np.linspace(a, b, n + 1)[1:])
+        self.tau_s = np.concatenate(parts)
+        self.index = np.searchsorted(self.tau_s, h)
+        self.horizons_s = h.copy()
+        self.half_dt = 0.5 * np.diff(self.tau_s)
+        self.path_lag_s = float(path_lag_s)
+        self.lag_factor = path_lag_s * -np.expm1(-self.tau_s / path_lag_s)
+        g = self.tau_s.size
+        # scratch of settling_turns (up to 2 turns at once), component-major: the grid is
+        # the contiguous axis
+        self._chi = np.empty((2, g))
+        self._gam = np.empty((2, g))
+        self._tmp = np.empty((2, g))
+        self._tan = np.empty((2, 3, g))
+        self._dep = np.empty((2, 3, g))
+        self._seg = np.empty((2, 3, g - 1))
+        self._pos = np.zeros((2, 3, g))
+
+    def trend_factor(self, trend_s: float) -> np.ndarray:
+        """The integral over [0, tau] of T_r (1 - e^(-t/T_r)) dt:
+        T_r (tau - T_r (1 - e^(-tau/T_r)))."""
+        t = self.tau_s
+        return trend_s * (t - trend_s * -np.expm1(-t / trend_s))
+
+
+def settling_turn(grid: HorizonGrid, vel_ned_mps, track_rate_path: float,
+                  path_angle_rate: float, track_rate_body: float, track_accel: float = 0.0,
+                  trend_s: float = TREND_S) -> tuple[np.ndarray, np.ndarray]:
+    """Displacements (H, 3) from the position at t0 and unit tangents (H, 3), NED.
+
+    Heading chi(tau) = chi0 + chi'_b tau + (chi'_p - chi'_b) T (1 - e^(-tau/T))
+    + psi'' T_r (tau - T_r (1 - e^(-tau/T_r))), flight-path angle
+    gamma(tau) = gamma0 + gamma'_p T (1 - e^(-tau/T)), T the grid's path lag and T_r
+    ``trend_s``; constant speed |V|. Positions: the vertical-axis helix at chi'_b
+    (closed form, ``vertical_axis_helix``) plus the trapezoid-rule integral of the
+    tangent's departure from it, so a steady turn (chi'_p = chi'_b, gamma'_p = psi'' = 0)
+    is exact to rounding at any horizon.
+    """
+    return settling_turns(grid, vel_ned_mps, ((track_rate_path, path_angle_rate,
+                                               track_rate_body, track_accel, trend_s),))[0]
+
+
+def settling_turns(grid: HorizonGrid, vel_ned_mps, turns) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``settling_turn`` for one or two parameter sets ``turns`` of (track_rate_path,
+    path_angle_rate, track_rate_body, track_accel, trend_s), in one pass over the grid:
+    the same numbers, half the per-call overhead for the pipeline's steady + transient
+    pair."""
+    k = len(turns)
+    if not 1 <= k <= 2:
+        raise ValueError(f"turns: expected 1 or 2 parameter sets, got {k}")
+    vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
+    vh = math.hypot(vn, ve)
+    speed = math.sqrt(vh * vh + vd * vd)
+    idx = grid.index
+    moved = [dchi != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0) for dchi, gp, ta, ts in
+             ((tp - tb, gp, ta, ts) for tp, gp, tb, ta, ts in turns)]
+    if k > 1 and speed != 0.0 and not all(moved):
+        return [settling_turns(grid, vel_ned_mps, (t,))[0] for t in turns]
+    bases = [vertical_axis_helix(vel_ned_mps, t[2], grid.horizons_s) for t in turns]
+    if speed == 0.0:
+        return [(base, np.zeros((idx.size, 3))) for base in bases]
+    chi, gam, tmp, tan, seg = grid._chi[:k], grid._gam[:k], grid._tmp[:k], grid._tan[:k], \
+        grid._seg[:k]
+    tau, lag = grid.tau_s, grid.lag_factor
+    chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
+    np.multiply(tau, np.array([t[2] for t in turns])[:, None], out=chi)
+    chi += chi0
+    if not moved[0]:  # (then k == 1)
+        cg = vh / speed
+        chi_h = chi[0, idx]
+        out_t = np.empty((idx.size, 3))
+        out_t[:, 0] = np.cos(chi_h) * cg
+        out_t[:, 1] = np.sin(chi_h) * cg
+        out_t[:, 2] = vd / speed
+        return [(bases[0], out_t)]
+    # the departure from the helix: tangent(chi, gamma) - tangent(chi_b, gamma0)
+    dep = grid._dep[:k]
+    cg0 = vh / speed
+    np.cos(chi, out=dep[:, 0])
+    np.sin(chi, out=dep[:, 1])
+    dep[:, :2] *= -cg0
+    dep[:, 2] = -vd / speed
+    np.multiply(lag, np.array([tp - tb for tp, _, tb, _, _ in turns])[:, None], out=tmp)
+    chi += tmp
+    for i, (_, _, _, track_accel, trend_s) in enumerate(turns):
+        if track_accel != 0.0 and trend_s > 0.0:
+            chi[i] += track_accel * grid.trend_factor(trend_s)
+    np.multiply(lag, np.array([t[1] for t in turns])[:, None], out=gam)
+    gam += gam0
+    np.cos(gam, out=tmp)
+    np.cos(chi, out=tan[:, 0])
+    tan[:, 0] *= tmp
+    np.sin(chi, out=tan[:, 1])
+    tan[:, 1] *= tmp
+    np.sin(gam, out=tan[:, 2])
+    tan[:, 2] *= -1.0
+    dep += tan
+    np.add(dep[..., 1:], dep[..., :-1], out=seg)
+    seg *= grid.half_dt
+    pos = grid._pos[:k]
+    np.cumsum(seg, axis=-1, out=pos[..., 1:])
+    ph = pos[..., idx]
+    ph *= speed
+    out = []
+    for i, base in enumerate(bases):
+        base += ph[i].T
+        out.append((base, tan[i][:, idx].T.copy()))
+    return out
+
+
+def vertical_axis_weight(t, b, k1_per_m: float, k2_per_m: float,
+                         tilt_rad: float = AXIS_TILT_RAD) -> float:
+    """exp(-(tilt/tilt_rad)^2), tilt the angle between the helix axis (the Darboux vector
+    k2 t + k1 b, NED) and the vertical: 1 for a steady turn, small for a helix a transient
+    has tilted."""
+    a0 = k2_per_m * t[0] + k1_per_m * b[0]
+    a1 = k2_per_m * t[1] + k1_per_m * b[1]
+    a2 = k2_per_m * t[2] + k1_per_m * b[2]
+    norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    if norm == 0.0:
+        return 1.0
+    tilt = math.acos(min(1.0, abs(a2) / norm))
+    return math.exp(-((tilt / tilt_rad) ** 2))
+
+
+class SteadyAverage:
+    """a_G, w (body axes) and a switch jerk averaged over the steady flight so far.
+
+    Brown's double exponential smoothing (s1 = EMA(x), s2 = EMA(s1), level 2 s1 - s2: no
+    lag on a linear drift, such as the slow settling after a maneuver) with
+    alpha = max(1/n, STEADY_ALPHA_MIN), n the updates since the restart; the jerk (zero
+    mean when steady) by the EMA alone. A jump of a_G or w beyond ``jump_accel_mps2`` or
+    ``jump_gyro_radps`` in any component from the average is a transient: everything
+    restarts from the current values.
+    """
+
+    def __init__(self, jump_accel_mps2: float, jump_gyro_radps: float,
+                 alpha_min: float = STEADY_ALPHA_MIN) -> None:
+        for name, v in (("jump_accel_mps2", jump_accel_mps2),
+                        ("jump_gyro_radps", jump_gyro_radps)):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be > 0, got {v!r}")
+        if not (0 < alpha_min <= 1):
+            raise ValueError(f"alpha_min: must be in (0, 1], got {alpha_min!r}")
+        self._ja, self._jw, self._amin = float(jump_accel_mps2), float(jump_gyro_radps), alpha_min
+        self._s1 = [0.0] * 9
+        self._s2 = [0.0] * 6
+        self.count = 0
+
+    def reset(self) -> None:
+        self.count = 0
+
+    def update(self, a_b, w, j) -> tuple[tuple[float, float, float], tuple[float, float, float],
+                                         tuple[float, float, float]]:
+        """Add one output's a_G, w, jerk (body); return their averages (a_G, w, jerk)."""
+        s1, s2 = self._s1, self._s2
+        n = self.count
+        if n:
+            ja, jw = self._ja, self._jw
+            for i in range(3):
+                if abs(a_b[i] - s1[i]) > ja or abs(w[i] - s1[3 + i]) > jw:
+                    n = 0
+                    break
+        if n == 0:
+            s1[0], s1[1], s1[2] = a_b
+            s1[3], s1[4], s1[5] = w
+            s1[6], s1[7], s1[8] = j
+            s2[:] = s1[:6]
+            self.count = 1
+        else:
+            n += 1
+            self.count = n
+            alpha = max(1.0 / n, self._amin)
+            for i in range(3):
+                s1[i] += alpha * (a_b[i] - s1[i])
+                s1[3 + i] += alpha * (w[i] - s1[3 + i])
+                s1[6 + i] += alpha * (j[i] - s1[6 + i])
+            for i in range(6):
+                s2[i] += alpha * (s1[i] - s2[i])
+        return ((2.0 * s1[0] - s2[0], 2.0 * s1[1] - s2[1], 2.0 * s1[2] - s2[2]),
+                (2.0 * s1[3] - s2[3], 2.0 * s1[4] - s2[4], 2.0 * s1[5] - s2[5]),
+                (s1[6], s1[7], s1[8]))
+
+
+class GyroIntrinsics:
+    """The gyro-mode estimator: steady averages and the far-range settling turn.
+
+    ``sigma_accel_mps2``, ``sigma_gyro_radps`` and ``sigma_gyro_rate_radps2`` are the
+    steady-state noise (1 sigma) of the smoothed accelerometer, gyro and gyro
+    derivative (``FixedLagSmoother`` covariance at the lag); ``lever_m`` is |R_A|.
+    They scale the transient detector and the significance shrinkage.
+    """
+
+    def __init__(self, horizons_s: np.ndarray, sigma_accel_mps2: float,
+                 sigma_gyro_radps: float, sigma_gyro_rate_radps2: float,
+                 lever_m: float = 0.0) -> None:
+        for name, v in (("sigma_accel_mps2", sigma_accel_mps2),
+                        ("sigma_gyro_radps", sigma_gyro_radps),
+                        ("sigma_gyro_rate_radps2", sigma_gyro_rate_radps2)):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be > 0, got {v!r}")
+        if not (math.isfinite(lever_m) and lever_m >= 0):
+            raise ValueError(f"lever_m: must be >= 0, got {lever_m!r}")
+        self.grid = HorizonGrid(horizons_s)
+        self.average = SteadyAverage(
+            TRANSIENT_SIGMAS * math.hypot(sigma_accel_mps2, sigma_gyro_rate_radps2 * lever_m),
+            TRANSIENT_SIGMAS * sigma_gyro_radps)
+        k = SIGNIFICANCE_SIGMAS
+        self._sig_a = k * sigma_accel_mps2  # divided by |V| for a path rate
+        self._sig_w = sigma_gyro_radps
+        self._sig_trend = k * sigma_gyro_rate_radps2
+
+    def reset(self) -> None:
+        self.average.reset()
+
+    def steady_rates(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
+                     a_avg_ned_mps2, w_avg_body_radps) -> tuple[float, float, float]:
+        """(chi'_p, gamma'_p, chi'_b) of the steady model, each shrunk to its significance:
+        the path rates against the accelerometer noise over |V|, the body's lead over the
+        path against the gyro noise."""
+        cp, gp = path_rates(vel_ned_mps, a_avg_ned_mps2)
+        q, r = w_avg_body_radps[1], w_avg_body_radps[2]
+        ct = math.cos(pitch)
+        cb = (q * math.sin(roll) + r * math.cos(roll)) / ct if abs(ct) >= 1e-6 else cp
+        sig_p = self._sig_a / speed_mps
+        cp_s = significant(cp, sig_p)
+        gp_s = significant(gp, sig_p)
+        sig_lead = math.hypot(SIGNIFICANCE_SIGMAS * self._sig_w, sig_p)
+        return cp_s, gp_s, cp_s + significant(cb - cp, sig_lead)
+
+    def far_path(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
+                 a_avg_ned_mps2, w_avg_body_radps, a_ned_mps2, omega_body_radps,
+                 domega_body_radps2, heading_rate_radps: float, steady_weight: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """The far-range path (H, 3) displacements and (H, 3) unit tangents, NED.
+
+        ``steady_weight`` (0..1) of the steady model (averaged a_G, w); the rest goes to
+        the transient model: instantaneous path rates (a_G), the body heading rate
+        ``heading_rate_radps`` and its trend psi'' over ``TREND_S`` (shorter when the bank
+        rate decays: the roll stops in |phi'/phi''|, the trend is carried half of that).
+        """
+        grid = self.grid
+        if steady_weight > 0.0:
+            cp, gp, cb = self.steady_rates(vel_ned_mps, speed_mps, roll, pitch,
+                                           a_avg_ned_mps2, w_avg_body_radps)
+            steady = (cp, gp, cb, 0.0, TREND_S)
+            if steady_weight >= 1.0:
+                return settling_turns(grid, vel_ned_mps, (steady,))[0]
+        cpi, gpi = path_rates(vel_ned_mps, a_ned_mps2)
+        psi_dd, phi_d, phi_dd = heading_rate_trend(roll, pitch, omega_body_radps,
+                                                   domega_body_radps2)
+        psi_dd = significant(psi_dd, self._sig_trend)
+        trend_s = TREND_S
+        if phi_d * phi_dd < 0.0:
+            trend_s = min(trend_s, max(0.5 * abs(phi_d / phi_dd), 1e-3))
+        transient = (cpi, gpi, heading_rate_radps, psi_dd, trend_s)
+        if steady_weight <= 0.0:
+            return settling_turns(grid, vel_ned_mps, (transient,))[0]
+        (d_s, t_s), (d_t, t_t) = settling_turns(grid, vel_ned_mps, (steady, transient))
+        w = steady_weight
+        return w * d_s + (1.0 - w) * d_t, w * t_s + (1.0 - w) * t_t

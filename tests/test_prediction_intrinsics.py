@@ -1,0 +1,191 @@
+"""Gyro-mode intrinsics (companion.prediction.intrinsics) against analytic and dense references."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.geometry.rotations import turn_rate_radps
+from companion.prediction.baselines import circular_continuation
+from companion.prediction.intrinsics import (
+    GyroIntrinsics,
+    HorizonGrid,
+    SteadyAverage,
+    heading_rate_trend,
+    path_rates,
+    settling_turn,
+    significant,
+    vertical_axis_weight,
+)
+
+H = np.array([0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 22.0])
+
+
+def _dense_reference(vel, cp, gp, cb, cbd, trend_s, lag_s, h, n=400_000):
+    """The settling-turn model integrated by the trapezoid rule on a very fine grid."""
+    vn, ve, vd = vel
+    vh = math.hypot(vn, ve)
+    speed = math.sqrt(vh * vh + vd * vd)
+    tau = np.linspace(0.0, h.max(), n + 1)
+    f = lag_s * -np.expm1(-tau / lag_s)
+    chi = math.atan2(ve, vn) + cb * tau + (cp - cb) * f
+    if cbd:
+        chi += cbd * trend_s * (tau - trend_s * -np.expm1(-tau / trend_s))
+    gam = math.atan2(-vd, vh) + gp * f
+    tan = np.stack([np.cos(gam) * np.cos(chi), np.cos(gam) * np.sin(chi), -np.sin(gam)], 1)
+    pos = np.zeros_like(tan)
+    pos[1:] = np.cumsum(0.5 * np.diff(tau)[:, None] * (tan[1:] + tan[:-1]), axis=0)
+    return np.stack([np.interp(h, tau, speed * pos[:, k]) for k in range(3)], axis=1)
+
+
+@pytest.mark.parametrize("rate", [0.25, -0.14, 0.0, 1e-9])
+@pytest.mark.parametrize("vel", [(100.0, 60.0, -10.0), (-120.0, 5.0, 25.0), (0.0, 122.0, 0.0)])
+def test_settling_turn_with_body_and_path_agreeing_is_the_vertical_axis_helix(vel, rate) -> None:
+    grid = HorizonGrid(H)
+    v = np.array(vel)
+    d, tan = settling_turn(grid, v, rate, 0.0, rate)
+    ref = circular_continuation(np.zeros(3), v, rate, H)
+    s = np.linalg.norm(v) * H
+    assert np.max(np.linalg.norm(d - ref, axis=1) / s) < 1e-12
+    dref = np.gradient(ref, axis=0)  # direction check only: unit length and sign of travel
+    assert np.max(np.abs(np.linalg.norm(tan, axis=1) - 1.0)) < 1e-12
+    assert np.all(np.einsum("ij,ij->i", tan, dref) > 0)
+
+
+@pytest.mark.parametrize(("cp", "gp", "cb", "cbd"), [
+    (0.20, 0.0, 0.25, 0.0),      # heading rate still converging to the body's
+    (0.25, 0.004, 0.25, 0.0),    # a decaying pull-up
+    (-0.05, -0.01, 0.10, 0.03),  # a reversal with its heading-rate trend
+])
+def test_settling_turn_matches_a_dense_integration_of_its_model(cp, gp, cb, cbd) -> None:
+    vel = np.array([110.0, -40.0, -8.0])
+    grid = HorizonGrid(H)
+    d, _ = settling_turn(grid, vel, cp, gp, cb, cbd, 0.5)
+    ref = _dense_reference(vel, cp, gp, cb, cbd, 0.5, grid.path_lag_s, H)
+    s = np.linalg.norm(vel) * H
+    assert np.max(np.linalg.norm(d - ref, axis=1) / s) < 2e-5
+
+
+def test_settling_turn_fades_the_flight_path_rate_instead_of_looping() -> None:
+    vel = np.array([122.0, 0.0, 0.0])
+    gp = 0.01  # rad/s: a pull-up that settles with the path lag
+    grid = HorizonGrid(H)
+    _, tan = settling_turn(grid, vel, 0.0, gp, 0.0)
+    gamma = np.arcsin(-tan[:, 2])
+    np.testing.assert_allclose(gamma, gp * grid.path_lag_s * -np.expm1(-H / grid.path_lag_s),
+                               rtol=1e-12, atol=1e-15)
+
+
+def test_path_rates_of_a_climbing_turn_and_a_pull_up() -> None:
+    w, vh, c, chi = 0.2, 120.0, 10.0, 0.7
+    vel = (vh * math.cos(chi), vh * math.sin(chi), -c)
+    acc = (-w * vh * math.sin(chi), w * vh * math.cos(chi), 0.0)
+    cp, gp = path_rates(vel, acc)
+    assert cp == pytest.approx(w, rel=1e-14)
+    assert abs(gp) < 1e-16
+    # pull-up: normal acceleration a_n in the vertical plane, gamma' = a_n / V
+    gam, a_n, speed = 0.1, 5.0, 121.0
+    vel = (speed * math.cos(gam), 0.0, -speed * math.sin(gam))
+    acc = (-a_n * math.sin(gam), 0.0, -a_n * math.cos(gam))
+    cp, gp = path_rates(vel, acc)
+    assert abs(cp) < 1e-16
+    assert gp == pytest.approx(a_n / speed, rel=1e-14)
+    assert path_rates((0.0, 0.0, -50.0), (1.0, 2.0, 0.0)) == (0.0, 0.0)  # vertical: no heading
+    assert path_rates((0.0, 0.0, 0.0), (1.0, 2.0, 3.0)) == (0.0, 0.0)
+
+
+def test_significant_keeps_large_values_and_kills_small_ones() -> None:
+    sigma = 2e-3
+    for x in (6.5 * sigma, -10 * sigma, 0.3, -4.0):
+        assert significant(x, sigma) == x
+    for x in (1e-2 * sigma, -3e-2 * sigma):
+        assert significant(x, sigma) == pytest.approx(x ** 3 / sigma ** 2, rel=1e-3)
+    assert significant(0.0, sigma) == 0.0
+    assert significant(0.7, 0.0) == 0.7
+    assert abs(significant(sigma, sigma)) < sigma  # in between: shrunk, same sign
+    assert significant(-sigma, sigma) < 0
+
+
+def test_heading_rate_trend_matches_finite_differences_of_the_heading_rate() -> None:
+    # a rolling, pitching body: Euler angles and body rates consistent along t
+    def state(t):
+        roll, pitch = 0.4 + 0.6 * t - 0.2 * t * t, 0.08 + 0.01 * t
+        droll, dpitch, dyaw = 0.6 - 0.4 * t, 0.01, 0.15 + 0.05 * t
+        cr, sr, ct, st = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        p = droll - dyaw * st
+        q = dpitch * cr + dyaw * ct * sr
+        r = -dpitch * sr + dyaw * ct * cr
+        return roll, pitch, np.array([p, q, r]), dyaw, droll
+
+    t, dt = 0.3, 1e-5
+    roll, pitch, w, dyaw, droll = state(t)
+    dw = (state(t + dt)[2] - state(t - dt)[2]) / (2 * dt)
+    psi_dd, phi_d, phi_dd = heading_rate_trend(roll, pitch, w, dw)
+    assert turn_rate_radps(roll, pitch, w[1], w[2]) == pytest.approx(dyaw, rel=1e-12)
+    assert phi_d == pytest.approx(droll, rel=1e-12)
+    # psi'' = 0.05 exactly; the formula neglects theta' (0.01 rad/s here): ~ theta' psi' tan theta
+    assert psi_dd == pytest.approx(0.05, abs=2e-3)
+    assert phi_dd == pytest.approx(dw[0])
+
+
+def test_steady_average_is_exact_on_constants_lagless_on_drifts_and_restarts_on_jumps() -> None:
+    avg = SteadyAverage(jump_accel_mps2=0.5, jump_gyro_radps=0.01)
+    a, w, j = (1.0, 28.0, -3.0), (0.01, 0.2, 0.08), (0.1, 0.0, -0.1)
+    for _ in range(50):
+        out = avg.update(a, w, j)
+    assert avg.count == 50
+    np.testing.assert_allclose(out[0], a, rtol=1e-14)
+    np.testing.assert_allclose(out[1], w, rtol=1e-14)
+    np.testing.assert_allclose(out[2], j, rtol=1e-14)
+    # a slow linear drift of a_x: Brown's level follows it without lag
+    for k in range(1, 200):
+        out = avg.update((1.0 + 1e-3 * k, 28.0, -3.0), w, j)
+    assert out[0][0] == pytest.approx(1.0 + 1e-3 * 199, abs=1e-9)
+    # a jump beyond the threshold restarts the average from the new values
+    out = avg.update((1.0, 29.0, -3.0), w, j)
+    assert avg.count == 1 and out[0] == (1.0, 29.0, -3.0)
+    avg.reset()
+    assert avg.count == 0
+
+
+def test_vertical_axis_weight_is_one_for_a_vertical_axis_and_small_for_a_tilted_one() -> None:
+    # level turn to the right, heading north: t = N, n = E, b = t x n = down
+    t, b = (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)
+    assert vertical_axis_weight(t, b, 2e-3, 0.0) == 1.0
+    assert vertical_axis_weight(t, b, 0.0, 0.0) == 1.0
+    tilt = 0.2
+    w = vertical_axis_weight(t, b, 2e-3 * math.cos(tilt), 2e-3 * math.sin(tilt))
+    assert w == pytest.approx(math.exp(-((tilt / 0.1) ** 2)), rel=1e-9)
+
+
+def test_far_path_of_a_steady_turn_is_the_circle_whatever_the_weight() -> None:
+    """Averages and instantaneous values of an exact steady level turn agree, so the steady
+    and transient models are the same circle."""
+    g = GyroIntrinsics(H, 0.027, 5e-4, 0.0166, 3.0)
+    w_turn, vh, chi, roll = 0.25, 121.9, 0.3, math.atan(0.25 * 121.9 / 9.80665)
+    vel = np.array([vh * math.cos(chi), vh * math.sin(chi), 0.0])
+    acc = (-w_turn * vh * math.sin(chi), w_turn * vh * math.cos(chi), 0.0)
+    omega = (0.0, w_turn * math.sin(roll), w_turn * math.cos(roll))  # level: pitch 0
+    ref = circular_continuation(np.zeros(3), vel, w_turn, H)
+    for wf in (1.0, 0.3, 0.0):
+        d, tan = g.far_path(vel, vh, roll, 0.0, acc, omega, acc, omega, (0.0, 0.0, 0.0),
+                            w_turn, wf)
+        assert np.max(np.linalg.norm(d - ref, axis=1) / (vh * H)) < 1e-12
+        assert np.max(np.abs(np.linalg.norm(tan, axis=1) - 1.0)) < 1e-12
+
+
+def test_constructors_name_the_bad_argument() -> None:
+    with pytest.raises(ValueError, match="horizons_s"):
+        HorizonGrid(np.array([1.0, np.nan]))
+    with pytest.raises(ValueError, match="dt_s"):
+        HorizonGrid(H, dt_s=0.0)
+    with pytest.raises(ValueError, match="path_lag_s"):
+        HorizonGrid(H, path_lag_s=-1.0)
+    with pytest.raises(ValueError, match="jump_gyro_radps"):
+        SteadyAverage(0.5, 0.0)
+    with pytest.raises(ValueError, match="sigma_gyro_rate_radps2"):
+        GyroIntrinsics(H, 0.03, 5e-4, math.inf)
+    with pytest.raises(ValueError, match="lever_m"):
+        GyroIntrinsics(H, 0.03, 5e-4, 0.02, -1.0)
