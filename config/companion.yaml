@@ -54,6 +54,23 @@ link:
   request_streams: true
   # Rate asked for ATTITUDE and LOCAL_POSITION_NED. [1, 200] Hz. Default 50.
   state_rate_hz: 50.0
+  # A link that fails (serial device gone, TCP reset or closed, socket error) is
+  # reopened after a delay that starts at reconnect_initial_s and doubles on every
+  # failed attempt up to reconnect_max_s, each with +-25 % random jitter; it resets
+  # once data flows again. The daemon keeps running meanwhile (STATUS and the log say
+  # so). [0.01, 10] s, default 0.1; [0.1, 300] s, default 5; initial <= max.
+  reconnect_initial_s: 0.1
+  reconnect_max_s: 5.0
+  # MAVLink 2 signing: file holding the 32-byte secret key (32 raw bytes or 64 hex
+  # digits), which must have mode 0600 or the daemon refuses to start (exit 2). With a
+  # key everything we send is signed, and signed input is checked (bad signatures and
+  # replayed timestamps are dropped and counted). null = no signing. Default null.
+  signing_key_file: null
+  # Accept only signed input (needs signing_key_file): unsigned packets are dropped
+  # and counted. true/false. Default false.
+  require_signed_input: false
+  # Link id written into our signatures (the timestamp is per link id). 0..255. Default 0.
+  signing_link_id: 0
 
 imu:
   # IMU (accelerometer) position relative to the c.g. in body FRD axes, metres
@@ -136,6 +153,10 @@ gpws:
   enabled: true
   # Alert when the predicted path comes closer than this to the terrain. [0, 2000] m. Default 30.
   clearance_buffer_m: 30.0
+  # The buffer grows along the predicted path as 1/2 a t^2, t the time ahead: the drift
+  # an unmodelled normal acceleration a would cause, the prediction's own uncertainty
+  # (5 m at 14 s, 12 m at 22 s). [0, 10] m/s^2. Default 0.05.
+  buffer_growth_mps2: 0.05
   # Caution look-ahead in steady flight / in transients. [0.5, 300] s. Defaults 22 and 15.
   caution_lookahead_steady_s: 22.0
   caution_lookahead_transient_s: 15.0
@@ -163,6 +184,10 @@ gpws:
   escape_delay_step_s: 1.0
   # WARNING when the last escape is this close or gone. [0, 60] s. Default 2.
   escape_margin_s: 2.0
+  # The escape search runs at most this often (it is the costly part); between, its time
+  # to the last escape is carried forward less the time since, except within
+  # escape_margin_s + escape_interval_s of the warning. 0: every output. [0, 5] s. Default 0.25.
+  escape_interval_s: 0.25
   # An alert level holds at least alert_hold_s and lowers only after its cause has been
   # absent alert_clear_s. [0, 60] s each. Defaults 3 and 2.
   alert_hold_s: 3.0

@@ -219,7 +219,7 @@ def test_daemon_asks_a_slow_autopilot_for_its_streams(tmp_path: Path) -> None:
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setblocking(False)
-    commands = []
+    commands, requests = [], []
     parser = mavlink.MAVLink(None)
     t_end = time.monotonic() + 6.0
     k = 0
@@ -237,7 +237,10 @@ def test_daemon_asks_a_slow_autopilot_for_its_streams(tmp_path: Path) -> None:
             while True:
                 for m in parser.parse_buffer(sock.recv(65536)) or []:
                     if m.get_type() == "COMMAND_LONG":
-                        commands.append(m)
+                        if m.command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+                            requests.append(m)  # GPS_GLOBAL_ORIGIN, see below
+                        else:
+                            commands.append(m)
         except BlockingIOError:
             pass
     d.stop()
@@ -248,6 +251,10 @@ def test_daemon_asks_a_slow_autopilot_for_its_streams(tmp_path: Path) -> None:
         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 20000)}
     assert all((m.target_system, m.target_component) == (1, 1) for m in commands)
     assert d.log_has("asking the autopilot for 200 Hz IMU")
+    # no GPS_GLOBAL_ORIGIN came: the ground-proximity check asks for it
+    assert requests and all(int(m.param1) == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+                            and (m.target_system, m.target_component) == (1, 1)
+                            for m in requests)
 
 
 def test_terrain_alert_goes_out_as_statustext_and_collision(tmp_path: Path) -> None:

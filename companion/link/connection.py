@@ -19,6 +19,8 @@ from companion.link.url import LinkError, LinkUrl, parse_url
 
 __all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
 
+TCP_CONNECT_TIMEOUT_S = 1.0
+
 class Link:
     """An open link: ``fileno()`` for select, ``read()`` (non-blocking, b"" when
     nothing is waiting), ``write(packet)``, ``close()``."""
@@ -26,17 +28,26 @@ class Link:
     def __init__(self, url: LinkUrl, *, source_system: int, source_component: int) -> None:
         self.url = url
         kwargs = {"source_system": source_system, "source_component": source_component,
-                  "dialect": "common"}
+                  "dialect": "common",
+                  "retries": 0}  # tcp: one connect attempt, no sleeps (reconnect.py retries)
+        old_timeout = socket.getdefaulttimeout()
         try:
             if url.scheme == "serial":
                 self._conn = mavutil.mavlink_connection(url.target, baud=url.baud, **kwargs)
             else:
+                # a TCP connect to a host that does not answer must not stall the loop
+                # (and the watchdog) for the kernel's ~2 min: pymavlink's socket takes this
+                socket.setdefaulttimeout(TCP_CONNECT_TIMEOUT_S if url.scheme == "tcp" else None)
                 self._conn = mavutil.mavlink_connection(str(url), **kwargs)
         except (OSError, ValueError) as exc:
             raise OSError(f"{url}: cannot open: {exc}") from exc
         except Exception as exc:  # pymavlink raises plain Exception for some failures
             raise OSError(f"{url}: cannot open: {exc}") from exc
+        finally:
+            socket.setdefaulttimeout(old_timeout)
         port = getattr(self._conn, "port", None)
+        if url.scheme == "serial" and hasattr(port, "write_timeout"):
+            port.write_timeout = 0  # never block the loop on a peer that does not read
         if isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM:
             try:
                 port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
@@ -48,6 +59,16 @@ class Link:
         return self._conn.fd
 
     def read(self) -> bytes:
+        """Waiting bytes, b"" if none. Raises OSError when the link is gone: a serial
+        device that vanished (pyserial's SerialException), a TCP reset or close."""
+        if self.url.scheme == "tcp":  # the socket itself: pymavlink prints and closes on EOF
+            try:
+                data = self._conn.port.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return b""
+            if not data:
+                raise ConnectionError(f"{self.url}: closed by the peer")
+            return data
         data = self._conn.recv(65536) if self.url.scheme != "udpin" else self._conn.recv()
         if not data:
             return b""
@@ -62,9 +83,12 @@ class Link:
 
     def write(self, packet: bytes) -> None:
         try:
-            self._conn.write(packet)
+            if self.url.scheme == "tcp":
+                self._conn.port.send(packet)
+            else:
+                self._conn.write(packet)
         except OSError:
-            pass  # a link without a peer (yet): the next write tries again
+            pass  # a link without a peer (yet), or gone: the next read says which
 
     def close(self) -> None:
         try:

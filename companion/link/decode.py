@@ -140,7 +140,9 @@ def _frame_at(buf: bytes, i: int, n: int, counters: FrameCounters,
     extra = CRC_EXTRA.get(msgid)
     if extra is None:
         counters.unchecked += 1
-        return total, None
+        # a stream cannot trust the length of a frame it cannot check: garbage that looks
+        # like one would swallow the real frames after it, so resync on the next byte
+        return (-1 if check_all else total), None
     if check_all or msgid in WANTED:
         end = i + hdr + plen
         crc = buf[end] | (buf[end + 1] << 8)
@@ -154,11 +156,17 @@ def _frame_at(buf: bytes, i: int, n: int, counters: FrameCounters,
 
 
 class StreamFramer:
-    """Frames from a byte stream; keeps an incomplete tail for the next ``feed``."""
+    """Frames from a byte stream; keeps an incomplete tail for the next ``feed``.
 
-    def __init__(self) -> None:
+    ``checker`` (a ``companion.link.signing.SignatureChecker``): every CRC-valid frame
+    also passes its signature check (and, with ``require_signed``, must be signed);
+    a frame it refuses is dropped and counted there (``rejected_signing`` here)."""
+
+    def __init__(self, checker=None) -> None:
         self.counters = FrameCounters()
         self._tail = b""
+        self.checker = checker
+        self.rejected_signing = 0
 
     def feed(self, data: bytes) -> list[Frame]:
         buf = self._tail + data if self._tail else bytes(data)
@@ -166,6 +174,7 @@ class StreamFramer:
         i = 0
         out: list[Frame] = []
         counters = self.counters
+        checker = self.checker
         while i < n:
             b = buf[i]
             if b != 0xFD and b != 0xFE:
@@ -180,12 +189,27 @@ class StreamFramer:
                 counters.skipped_bytes += 1
                 i += 1
                 continue
-            i += used
             if frame is not None:
-                out.append(frame)
+                if checker is not None and not checker.check(
+                        buf, i, used, b == 0xFD and bool(buf[i + 2] & 0x01)):
+                    self.rejected_signing += 1
+                else:
+                    out.append(frame)
+            i += used
         self._tail = buf[i:] if i < n else b""
         if len(self._tail) > 300:  # no frame is that long: garbage
             counters.skipped_bytes += len(self._tail)
+            self._tail = b""
+        return out
+
+    def feed_datagram(self, data: bytes) -> list[Frame]:
+        """Frames of one UDP datagram. MAVLink never splits a frame across datagrams, so
+        an incomplete frame at the end is dropped (counted in ``skipped_bytes``) rather
+        than joined with the next datagram: a truncated packet followed by another could
+        otherwise pass the 16-bit CRC by chance (1 in 65536)."""
+        out = self.feed(data)
+        if self._tail:
+            self.counters.skipped_bytes += len(self._tail)
             self._tail = b""
         return out
 
@@ -302,6 +326,8 @@ class Decoder:
         self._gmax = self.limits.max_gyro_radps
         self.counters: Counter[str] = Counter()
         self.accepted: Counter[str] = Counter()
+        self.rejected = 0  # readings of our vehicle rejected as bad (sum of _reject calls)
+        self.last_reject = ""
         self._use_quaternion = True  # until an ATTITUDE arrives
         self._imu_instance_index = _wire_index(MSG_HIGHRES_IMU, "id")
         self._imu_fields_index = _wire_index(MSG_HIGHRES_IMU, "fields_updated")
@@ -333,8 +359,13 @@ class Decoder:
             payload = payload[:size]
         return handler(unpacker.unpack(payload))
 
-    def _reject(self, key: str) -> None:
+    def reject(self, key: str) -> None:
+        """Count a reading of our vehicle rejected as bad under ``key`` ("MSG.field")."""
         self.counters[key] += 1
+        self.rejected += 1
+        self.last_reject = key
+
+    _reject = reject
 
     def _imu(self, f: tuple):
         if f[self._imu_instance_index] != self.limits.imu_instance:

@@ -36,19 +36,37 @@ SEVERITY = {
 
 STATUSTEXT_LEN = 50
 SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
+SEVERITY_WARNING = mavlink.MAV_SEVERITY_WARNING
 
 
 class Encoder:
     """Packs our messages as system ``system_id``, component ``component_id``
     (MAV_COMP_ID_ONBOARD_COMPUTER by default); one sequence counter for all."""
 
-    def __init__(self, system_id: int, component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-                 ) -> None:
+    def __init__(self, system_id: int, component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER,
+                 *, signing_key: bytes | None = None, signing_link_id: int = 0,
+                 signing_timestamp: int | None = None) -> None:
         if not 1 <= system_id <= 255:
             raise ValueError(f"system_id must be within [1, 255], got {system_id}")
         if not 1 <= component_id <= 255:
             raise ValueError(f"component_id must be within [1, 255], got {component_id}")
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        if signing_key is not None:
+            # MAVLink 2 signing by pymavlink (link id, timestamp +1 per packet, SHA-256/48)
+            from companion.link.signing import KEY_BYTES
+            from companion.link.signing import signing_timestamp as now_ts
+
+            if len(signing_key) != KEY_BYTES:
+                raise ValueError(f"signing_key must be {KEY_BYTES} bytes, got "
+                                 f"{len(signing_key)}")
+            if not 0 <= signing_link_id <= 255:
+                raise ValueError(f"signing_link_id must be within [0, 255], got "
+                                 f"{signing_link_id}")
+            sg = self._mav.signing
+            sg.secret_key = bytes(signing_key)
+            sg.link_id = signing_link_id
+            sg.timestamp = now_ts() if signing_timestamp is None else signing_timestamp
+            sg.sign_outgoing = True
         self._nan5 = [NAN] * MAX_WAYPOINTS
 
     def trajectory(self, pred: Prediction) -> bytes:
@@ -90,9 +108,27 @@ class Encoder:
             target_system, target_component, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
             float(msgid), 1e6 / rate_hz, 0, 0, 0, 0, 0).pack(self._mav)
 
+    def request_message(self, target_system: int, target_component: int, msgid: int) -> bytes:
+        """COMMAND_LONG MAV_CMD_REQUEST_MESSAGE: ask once for ``msgid`` (GPS_GLOBAL_ORIGIN,
+        which autopilots send when the origin is set, not periodically)."""
+        return mavlink.MAVLink_command_long_message(
+            target_system, target_component, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+            float(msgid), 0, 0, 0, 0, 0, 0).pack(self._mav)
+
     def collision(self, alert: Alert, time_to_breach_s: float | None,
                   min_clearance_m: float | None) -> bytes:
-        """COLLISION with the terrain: threat level from the alert, action REPORT."""
+        """COLLISION with the terrain: threat level from the alert, action REPORT.
+
+        MAVLink's MAV_COLLISION_SRC has two sources only: ADSB (``id`` is the ICAO
+        address of an ADSB_VEHICLE) and MAVLINK_GPS_GLOBAL_INT (``id`` is the MAVLink
+        system id of the threat). Terrain is neither; it goes out as the non-ADS-B source
+        with ``id`` 0, which no MAVLink system has: "not a vehicle". The action is
+        MAV_COLLISION_ACTION_REPORT, what is being done: the companion only reports
+        (ArduPilot does not act on a received COLLISION; ground stations and logs show it).
+        ``time_to_minimum_delta`` is the time to the breach of the clearance buffer,
+        ``altitude_minimum_delta`` the least predicted clearance above the terrain and
+        ``horizontal_minimum_delta`` 0 (the terrain is below), NaN when unknown.
+        """
         threat = {Alert.NONE: mavlink.MAV_COLLISION_THREAT_LEVEL_NONE,
                   Alert.CAUTION: mavlink.MAV_COLLISION_THREAT_LEVEL_LOW,
                   Alert.WARNING: mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH}[alert]
@@ -100,7 +136,8 @@ class Encoder:
         clr = NAN if min_clearance_m is None else float(min_clearance_m)
         return mavlink.MAVLink_collision_message(
             mavlink.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT, 0,
-            mavlink.MAV_COLLISION_ACTION_REPORT, threat, ttb, clr, NAN).pack(self._mav)
+            mavlink.MAV_COLLISION_ACTION_REPORT, threat, ttb, clr,
+            NAN if min_clearance_m is None else 0.0).pack(self._mav)
 
 
 # System status of our HEARTBEAT.

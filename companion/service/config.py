@@ -80,6 +80,11 @@ SCHEMA: dict[str, dict[str, Field] | Field] = {
         "status_interval_s": _f(0.1, 3600, "s"),
         "request_streams": Field("bool"),
         "state_rate_hz": _f(1, 200, "Hz"),
+        "reconnect_initial_s": _f(0.01, 10, "s"),
+        "reconnect_max_s": _f(0.1, 300, "s"),
+        "signing_key_file": Field("str", nullable=True),
+        "require_signed_input": Field("bool"),
+        "signing_link_id": _i(0, 255),
     },
     "imu": {
         "offset_body_m": Field("floats", -50, 50, "m", length=(3, 3)),
@@ -118,6 +123,7 @@ SCHEMA: dict[str, dict[str, Field] | Field] = {
     "gpws": {
         "enabled": Field("bool"),
         "clearance_buffer_m": _f(0, 2000, "m"),
+        "buffer_growth_mps2": _f(0, 10, "m/s^2"),
         "caution_lookahead_steady_s": _f(0.5, 300, "s"),
         "caution_lookahead_transient_s": _f(0.5, 300, "s"),
         "warning_lookahead_steady_s": _f(0.5, 300, "s"),
@@ -133,6 +139,7 @@ SCHEMA: dict[str, dict[str, Field] | Field] = {
         "escape_search_s": _f(0, 300, "s"),
         "escape_delay_step_s": _f(0.05, 10, "s"),
         "escape_margin_s": _f(0, 60, "s"),
+        "escape_interval_s": _f(0, 5, "s"),
         "alert_hold_s": _f(0, 60, "s"),
         "alert_clear_s": _f(0, 60, "s"),
         "mode1_enabled": Field("bool"),
@@ -351,6 +358,20 @@ def _cross_checks(v: dict, name: str, url_name: str | None = None) -> list[str]:
         parse_url(v["link"]["url"])
     except LinkError as exc:
         errors.append(f"{url_name or name}: link.url: {exc}")
+    lk = v["link"]
+    if lk["reconnect_initial_s"] > lk["reconnect_max_s"]:
+        errors.append(f"{name}: link.reconnect_initial_s: must not exceed "
+                      f"link.reconnect_max_s ({_fmt(lk['reconnect_max_s'])} s), "
+                      f"got {_fmt(lk['reconnect_initial_s'])}")
+    if lk["signing_key_file"]:
+        from companion.link.signing import SigningKeyError, load_key
+
+        try:
+            load_key(lk["signing_key_file"])
+        except SigningKeyError as exc:
+            errors.append(f"{name}: link.signing_key_file: {exc}")
+    elif lk["require_signed_input"]:
+        errors.append(f"{name}: link.require_signed_input: needs link.signing_key_file")
     g = v["gpws"]
     for kind in ("steady", "transient"):
         if g[f"warning_lookahead_{kind}_s"] > g[f"caution_lookahead_{kind}_s"]:

@@ -76,19 +76,40 @@ class Daemon:
         self.config = config
         self.notifier = Notifier()
         v = config.values
-        self.link = open_link(v["link"]["url"], source_system=v["vehicle"]["system_id"],
-                              source_component=v["link"]["component_id"])
-        self.framer = StreamFramer()
+        from companion.link.reconnect import ReconnectingLink
+
+        lk = v["link"]
+        self.link = ReconnectingLink(lk["url"], source_system=v["vehicle"]["system_id"],
+                                     source_component=lk["component_id"],
+                                     initial_s=float(lk["reconnect_initial_s"]),
+                                     max_s=float(lk["reconnect_max_s"]), opener=open_link,
+                                     on_change=self._link_changed)
+        self.checker = None
+        if lk["signing_key_file"]:
+            from companion.link.signing import SignatureChecker, load_key
+
+            self.checker = SignatureChecker(load_key(lk["signing_key_file"]),
+                                            require_signed=bool(lk["require_signed_input"]))
+            log.info("MAVLink signing: output signed (link id %d), input %s",
+                     lk["signing_link_id"], "must be signed" if lk["require_signed_input"]
+                     else "checked when signed")
+        self.framer = StreamFramer(self.checker)
+        self._datagrams = self.link.url.scheme in ("udpin", "udpout")
         self.predlog = _open_predlog(config)
-        self.engine = Engine(config, predlog=self.predlog)
+        # send=: the trajectory goes out before the ground-proximity check runs
+        self.engine = Engine(config, predlog=self.predlog, send=self._send_now)
         self._Engine = Engine
         self._stop = False
         self._reload = False
         self._errors = 0
         self._requested = 0
+        self._origin_requests = 0
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
+
+    def _send_now(self, pkt: bytes) -> None:
+        self.link.write(pkt)
 
     # --- signals ------------------------------------------------------------------
 
@@ -121,11 +142,17 @@ class Daemon:
         if new["link"]["url"] != old["link"]["url"]:
             log.warning("reload: link.url changed to %s: takes effect at the next restart",
                         new["link"]["url"])
+        for key in ("signing_key_file", "require_signed_input", "reconnect_initial_s",
+                    "reconnect_max_s"):
+            if new["link"][key] != old["link"][key]:
+                log.warning("reload: link.%s changed: input checking and reconnects follow it "
+                            "at the next restart (our output is signed per the new config)",
+                            key)
         if new["vehicle"]["system_id"] != old["vehicle"]["system_id"]:
             log.warning("reload: vehicle.system_id changes our own HEARTBEAT system id only "
                         "at the next restart")
         try:
-            engine = self._Engine(new)
+            engine = self._Engine(new, send=self._send_now)
         except ValueError as exc:  # TerrainFileError: a DEM that cannot be read
             log.error("reload: %s", exc)
             log.error("reload rejected: keeping the running config")
@@ -136,6 +163,8 @@ class Daemon:
                 self.predlog.close()
             self.predlog = _open_predlog(new)
         engine.predlog = self.predlog
+        if self.engine.origin is not None:  # GPS_GLOBAL_ORIGIN may not come again
+            engine.handle_origin(*self.engine.origin)
         setup_logging(new["logging"]["level"])
         self.engine = engine
         self.config = new
@@ -144,16 +173,33 @@ class Daemon:
 
     # --- status -------------------------------------------------------------------
 
+    def _link_changed(self, state: str, text: str) -> None:
+        self.notifier.status(text)
+
     def status_text(self) -> str:
         e = self.engine
         c = e.counters()
         rejected = sum(c["rejected"].values())
         state = "waiting for the vehicle" if e.last_imu_rx_us is None else \
             f"prediction {e.last_status.value if e.last_status else 'none'}"
-        return (f"link {self.link.url}: {state}; imu {self._imu_rate:.1f} Hz, "
+        if self.link.state != "up":
+            state = f"DOWN ({self.link.reason}), reconnecting"
+        elif e.degraded:
+            state += f", DEGRADED ({e.degraded})"
+        text = (f"link {self.link.url}: {state}; imu {self._imu_rate:.1f} Hz, "
                 f"out {self._out_rate:.1f} Hz; predictions {c['predictions']}, "
                 f"resets {sum(c['resets'].values())}, rejected {rejected}, "
                 f"bad frames {self.framer.counters.bad_crc}")
+        if self.checker is not None:
+            k = self.checker
+            text += (f", signing: bad {k.bad_signature} replayed {k.replayed} "
+                     f"unsigned {k.unsigned_rejected}")
+        if self.link.reconnects:
+            text += f", reconnects {self.link.reconnects}"
+        pl = self.predlog
+        if pl is not None and getattr(pl, "error", None):
+            text += f"; prediction log FAILING ({pl.error}), {pl.lines_dropped} lines dropped"
+        return text
 
     # --- main loop ----------------------------------------------------------------
 
@@ -171,7 +217,6 @@ class Daemon:
         self._imu_rate = self._out_rate = 0.0
         rate_t, rate_imu, rate_out = now, 0, 0
         link = self.link
-        link_fd = link.fileno()
         wake = self._wake_r
         self.notifier.ready(self.status_text())
         log.info("ready: link %s, system %d component %d", link.url, v["vehicle"]["system_id"],
@@ -180,8 +225,12 @@ class Daemon:
             now = time.monotonic()
             timeout = min(next_hb, next_wd, next_notify, next_log) - now
             timeout = 0.0 if timeout < 0 else min(timeout, MAX_SELECT_S)
+            link_fd = link.fileno()  # None while the link is down: sleep, do not spin
+            if link_fd is None:
+                timeout = max(0.0, min(timeout, link.next_attempt_s - now))
             try:
-                readable, _, _ = select.select([link_fd, wake], [], [], timeout)
+                readable, _, _ = select.select([wake] if link_fd is None else [link_fd, wake],
+                                               [], [], timeout)
             except InterruptedError:
                 readable = []
             if wake in readable:
@@ -190,13 +239,19 @@ class Daemon:
                         pass
                 except BlockingIOError:
                     pass
-            if link_fd in readable:
+            if link_fd is not None and link_fd in readable:
                 self._read_link()
+            elif link_fd is None and link.poll(time.monotonic()):
+                self.framer.reset()
             if self._reload:
                 self._reload = False
                 self.reload()
             now = time.monotonic()
             now_us = time.monotonic_ns() // 1000
+            self.engine.poll(now_us)
+            if self.engine.out:  # a degraded-state STATUSTEXT
+                for pkt in self.engine.drain():
+                    link.write(pkt)
             if now >= next_hb:
                 if link.has_peer:
                     link.write(self.engine.heartbeat(now_us))
@@ -205,6 +260,7 @@ class Daemon:
                     next_hb = now + hb_interval
             if now >= next_request:
                 self._request_streams()
+                self._request_origin()
                 next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
             if now >= next_wd:
                 self.notifier.watchdog()
@@ -257,19 +313,33 @@ class Daemon:
                           (MSG_LOCAL_POSITION_NED, v["link"]["state_rate_hz"])):
             self.link.write(enc.set_message_interval(sysid, compid, msgid, float(hz)))
 
+    def _request_origin(self) -> None:
+        """MAV_CMD_REQUEST_MESSAGE GPS_GLOBAL_ORIGIN while the ground-proximity check has
+        neither it nor ``terrain.origin`` (the autopilot may have sent it before we ran)."""
+        v = self.config.values
+        e = self.engine
+        if (not v["link"]["request_streams"] or not v["gpws"]["enabled"]
+                or v["terrain"]["origin"] or e.origin is not None or e.vehicle_heartbeat is None):
+            return
+        from companion.link.decode import MSG_GPS_GLOBAL_ORIGIN
+
+        if not self._origin_requests:
+            log.info("no GPS_GLOBAL_ORIGIN yet: asking the autopilot for it")
+        self._origin_requests += 1
+        self.link.write(e.encoder.request_message(v["vehicle"]["system_id"],
+                                                  v["vehicle"]["component_id"],
+                                                  MSG_GPS_GLOBAL_ORIGIN))
+
     def _read_link(self) -> None:
         link, framer = self.link, self.framer
+        feed = framer.feed_datagram if self._datagrams else framer.feed
         for _ in range(256):  # bounded, so heartbeats and signals are served
-            try:
-                data = link.read()
-            except OSError as exc:
-                log.warning("link read failed: %s", exc)
-                return
+            data = link.read(time.monotonic())  # a lost link goes down here, logged
             if not data:
                 return
             rx_us = time.monotonic_ns() // 1000
             engine = self.engine
-            for frame in framer.feed(data):
+            for frame in feed(data):
                 try:
                     engine.handle(frame, rx_us)
                 except Exception:  # the core must not raise on data; if it does, survive
@@ -311,11 +381,12 @@ def main(args: argparse.Namespace) -> int:
         return 2
     setup_logging(config["logging"]["level"])
     from companion.link.connection import LinkError
+    from companion.link.signing import SigningKeyError
     from companion.service.terrain_files import TerrainFileError
 
     try:
         daemon = Daemon(config, args)
-    except (LinkError, TerrainFileError) as exc:
+    except (LinkError, TerrainFileError, SigningKeyError) as exc:
         log.error("%s", exc)
         return 2
     except OSError as exc:

@@ -11,8 +11,10 @@ is deterministic and gives what the live daemon gave for the same messages.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections import Counter
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -29,6 +31,7 @@ from companion.link.decode import (
 )
 from companion.link.encode import (
     SEVERITY_INFO,
+    SEVERITY_WARNING,
     STATE_ACTIVE,
     STATE_CRITICAL,
     STATE_STANDBY,
@@ -42,6 +45,7 @@ from companion.service.predlog import PredictionLog
 log = logging.getLogger("companion")
 
 _COLLISION_INTERVAL_US = 1_000_000
+_DEGRADED_HOLD_US = 500_000  # bad input this recent keeps the state degraded
 
 
 def make_terrain(config: Config):
@@ -71,7 +75,8 @@ class Engine:
     """Decode -> time base -> pipeline -> outputs. See the module docstring."""
 
     def __init__(self, config: Config, *, predlog: PredictionLog | None = None,
-                 pipeline: Any = None, outputs: bool = True) -> None:
+                 pipeline: Any = None, outputs: bool = True,
+                 send: Callable[[bytes], None] | None = None) -> None:
         self.config = config
         v = config.values
         imu, link = v["imu"], v["link"]
@@ -86,9 +91,20 @@ class Engine:
                               alpha=float(link["clock_alpha"]))
         self.boot_map = BootClockMap()
         self.pipeline = pipeline if pipeline is not None else make_pipeline(config)
-        self.encoder = Encoder(v["vehicle"]["system_id"], int(link["component_id"]))
+        key = None
+        if link.get("signing_key_file"):
+            from companion.link.signing import load_key
+
+            key = load_key(link["signing_key_file"])
+        self.encoder = Encoder(v["vehicle"]["system_id"], int(link["component_id"]),
+                               signing_key=key, signing_link_id=int(link.get("signing_link_id", 0)))
         self.predlog = predlog
         self.outputs = outputs  # False: no MAVLink packets (a replay without --out)
+        # live: packets that must not wait for the rest of the step (the trajectory before
+        # the ground-proximity check) go straight to send(packet)
+        self.send = send if outputs else None
+        if self.send is not None and hasattr(self.pipeline, "defer_gpws"):
+            self.pipeline.defer_gpws = True
         self.out: list[bytes] = []
         self._to_log: list = []
         self.stale_us = int(float(link["stale_after_s"]) * 1e6)
@@ -117,12 +133,22 @@ class Engine:
         self._info_sent_us: dict[str, int] = {}
         self._last_collision_us: int | None = None
         self._had_imu = False
+        # Degraded state (bad input rejected recently, or the link silent): reported once
+        # per episode by STATUSTEXT, continuously by HEARTBEAT system_status.
+        self.max_gap_us = int(float(link["max_gap_s"]) * 1e6)
+        self._jitter_us = int(float(link["max_jitter_s"]) * 1e6)
+        self.degraded: str | None = None
+        self.degraded_episodes: Counter[str] = Counter()
+        self._rejected_seen = 0
+        self._bad_rx_us: int | None = None
 
     # --- input --------------------------------------------------------------------
 
     def handle(self, frame: Frame, rx_us: int) -> None:
         r = self.decoder.decode(frame)
         if r is None:
+            if self.decoder.rejected != self._rejected_seen:
+                self._bad_input(rx_us)
             return
         kind = type(r)
         if kind is RawImu:
@@ -137,6 +163,17 @@ class Engine:
             self.vehicle_heartbeat = r
 
     def _imu(self, r: RawImu, rx_us: int) -> None:
+        last = self._last_raw_imu_us
+        if last is not None:
+            back = last - r.time_usec
+            if back == 0:  # the same sample again (a routing loop, a resend)
+                self.decoder.counters["HIGHRES_IMU.duplicate"] += 1
+                return
+            if self._jitter_us < back <= self.max_gap_us:  # late, not a reboot: drop it
+                self.decoder.counters["HIGHRES_IMU.out_of_order"] += 1
+                return
+        if self.degraded == "link silent":
+            self._recovered()
         event, t_us = self.clock.update(r.time_usec)
         last_raw, self._last_raw_imu_us = self._last_raw_imu_us, r.time_usec
         self.boot_map.observe_imu(r.time_usec, self.clock.unix, rx_us)
@@ -154,7 +191,10 @@ class Engine:
         pred = self.pipeline.push_imu(ImuSample(
             t_us, np.array(r.accel_body_mps2), np.array(r.gyro_body_radps)))
         if pred is not None:
-            self._emit(pred)
+            if self.send is not None and getattr(self.pipeline, "gpws_pending", False):
+                self._emit_early(pred)
+            else:
+                self._emit(pred)
 
     def _check_stale(self, t_us: int) -> None:
         att, pos, lim = self._last_att_us, self._last_pos_us, self.stale_us
@@ -180,6 +220,10 @@ class Engine:
         if t_us is None:
             self.decoder.counters["ATTITUDE.no_time_base"] += 1
             return
+        if not self._time_plausible(t_us, rx_us):
+            self.decoder.reject("ATTITUDE.time_boot_ms")
+            self._bad_input(rx_us)
+            return
         if self._att_ms is not None and r.time_boot_ms <= self._att_ms:
             self.decoder.counters["ATTITUDE.time_not_increasing"] += 1
             if self._att_ms - r.time_boot_ms > 1000:  # its clock restarted: follow it
@@ -195,6 +239,10 @@ class Engine:
         if t_us is None:
             self.decoder.counters["LOCAL_POSITION_NED.no_time_base"] += 1
             return
+        if not self._time_plausible(t_us, rx_us):
+            self.decoder.reject("LOCAL_POSITION_NED.time_boot_ms")
+            self._bad_input(rx_us)
+            return
         if self._pos_ms is not None and r.time_boot_ms <= self._pos_ms:
             self.decoder.counters["LOCAL_POSITION_NED.time_not_increasing"] += 1
             if self._pos_ms - r.time_boot_ms > 1000:
@@ -205,8 +253,55 @@ class Engine:
         self.pipeline.push_position(PositionSample(t_us, np.array(r.pos_ned_m),
                                                    np.array(r.vel_ned_mps)))
 
+    def _time_plausible(self, t_us: int, rx_us: int) -> bool:
+        """An attitude/position time within [-stale_after_s, +max_gap_s] of the IMU clock
+        while the IMU is flowing: one far off (a corrupt time_boot_ms) would either poison
+        the interpolation at t0 or block the stream's later samples."""
+        ref = self.last_imu_t_us
+        if ref is None or rx_us - self.last_imu_rx_us > self.max_gap_us:
+            return True
+        d = t_us - ref
+        return -self.stale_us <= d <= self.max_gap_us
+
+    # --- degraded state -------------------------------------------------------------
+
+    def _bad_input(self, rx_us: int) -> None:
+        self._rejected_seen = self.decoder.rejected
+        self._bad_rx_us = rx_us
+        if self.degraded != "bad input":
+            self._degrade("bad input", f"rejected {self.decoder.last_reject}")
+
+    def _degrade(self, reason: str, detail: str) -> None:
+        self.degraded = reason
+        self.degraded_episodes[reason] += 1
+        log.warning("degraded: %s (%s); counters: %s", reason, detail,
+                    dict(self.decoder.counters))
+        if self.alert_statustext and self.outputs:
+            self.out.append(self.encoder.statustext(SEVERITY_WARNING,
+                                                    f"companion: degraded ({reason})"))
+
+    def _recovered(self) -> None:
+        log.info("recovered from degraded state (%s)", self.degraded)
+        self.degraded = None
+
+    def poll(self, now_rx_us: int) -> None:
+        """Time-driven state (the daemon calls it every loop pass): the link gone silent,
+        bad input no longer seen."""
+        d = self.degraded
+        if d == "bad input":
+            if now_rx_us - self._bad_rx_us > _DEGRADED_HOLD_US:
+                self._recovered()
+        elif d is None and self.last_imu_rx_us is not None \
+                and now_rx_us - self.last_imu_rx_us > self.stale_us:
+            self._degrade("link silent", f"no HIGHRES_IMU for "
+                          f"{(now_rx_us - self.last_imu_rx_us) / 1e6:.1f} s")
+
     def _origin(self, r: RawOrigin) -> None:
-        origin = (r.lat_deg, r.lon_deg, r.alt_msl_m)
+        self.handle_origin(r.lat_deg, r.lon_deg, r.alt_msl_m)
+
+    def handle_origin(self, lat_deg: float, lon_deg: float, alt_msl_m: float) -> None:
+        """A GPS_GLOBAL_ORIGIN (or the one a reloaded engine inherits) -> the pipeline."""
+        origin = (lat_deg, lon_deg, alt_msl_m)
         if origin != self.origin:
             log.info("GPS_GLOBAL_ORIGIN: lat %.7f lon %.7f alt %.2f m", *origin)
             self.origin = origin
@@ -245,6 +340,30 @@ class Engine:
     # --- output -------------------------------------------------------------------
 
     def _emit(self, pred) -> None:
+        self._emit_alerts(self._emit_trajectory(pred))
+
+    def _emit_early(self, pred) -> None:
+        """Live (``send``): the trajectory leaves before the ground-proximity check runs
+        (``Pipeline.defer_gpws``); alerts and the log get the checked prediction, the same
+        as ``_emit`` gives."""
+        sent = self._emit_trajectory(pred)
+        for pkt in self.drain():
+            self.send(pkt)
+        done = self.pipeline.finish_gpws(pred)
+        if sent is not pred:  # replaced as non-finite: keep that status and alert
+            done = dataclasses.replace(done, status=sent.status, alert=sent.alert)
+        self._emit_alerts(done)
+
+    def _emit_trajectory(self, pred):
+        """Checks, status bookkeeping and the trajectory packet; returns the prediction
+        as sent (BAD_INPUT in place of a non-finite one)."""
+        if pred.status is Status.OK and not (
+                np.isfinite(pred.pred_ned_m).all() and np.isfinite(pred.pos_ned_m).all()
+                and np.isfinite(pred.vel_ned_mps).all()
+                and np.isfinite(pred.pred_vel_ned_mps).all()):
+            # defence in depth: the core must not do this, but never send a NaN path
+            self.decoder.counters["prediction.non_finite"] += 1
+            pred = dataclasses.replace(pred, status=Status.BAD_INPUT, alert=self._alert)
         self.predictions += 1
         status = pred.status
         if status is not self.last_status:
@@ -256,10 +375,15 @@ class Engine:
         self.statuses[status.value] += 1
         if self.outputs:
             self.out.append(self.encoder.trajectory(pred))
+        return pred
+
+    def _emit_alerts(self, pred) -> None:
+        """The prediction log entry, the alert STATUSTEXT and the collision report."""
         if self.predlog is not None:
             self._to_log.append(pred)  # written by write_log(), after the packets went out
         alert = pred.alert
-        if alert is not self._alert:
+        changed = alert is not self._alert
+        if changed:
             log.warning("alert: %s -> %s", self._alert.value, alert.value)
             self._alert = alert
             if alert is not Alert.NONE and self.alert_statustext and self.outputs:
@@ -268,11 +392,14 @@ class Engine:
                     self.out.append(self.encoder.alert_text(alert, self.alert_texts[alert]))
                     self._alert_sent_us[alert] = pred.t_us
         if alert is not Alert.NONE and self.collision and self.outputs and (
-                self._last_collision_us is None
+                changed or self._last_collision_us is None
                 or pred.t_us - self._last_collision_us >= _COLLISION_INTERVAL_US):
             g = pred.gpws or {}
+            t_min = g.get("time_to_breach_s")
+            if t_min is None:  # an envelope or escape alert without a breach on the path
+                t_min = g.get("time_of_min_clearance_s")
             self.out.append(self.encoder.collision(
-                alert, _opt_float(g.get("time_to_breach_s")), _opt_float(g.get("min_clearance_m"))))
+                alert, _opt_float(t_min), _opt_float(g.get("min_clearance_m"))))
             self._last_collision_us = pred.t_us
 
     def system_status(self, now_rx_us: int | None) -> int:
@@ -281,6 +408,8 @@ class Engine:
         if self.last_imu_rx_us is None:
             return STATE_STANDBY
         if now_rx_us is not None and now_rx_us - self.last_imu_rx_us > self.stale_us:
+            return STATE_CRITICAL
+        if self.degraded is not None:
             return STATE_CRITICAL
         if self.last_status is Status.OK:
             return STATE_ACTIVE
@@ -311,6 +440,8 @@ class Engine:
             "accepted": dict(self.decoder.accepted),
             "rejected": dict(self.decoder.counters),
             "imu_dropped": self.clock.dropped,
+            "degraded": self.degraded,
+            "degraded_episodes": dict(self.degraded_episodes),
         }
 
 

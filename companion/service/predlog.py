@@ -11,11 +11,19 @@ Writes are line-complete: lines are collected in memory and handed to the OS in 
 ``os.write`` of whole lines, so a crash or a kill never leaves half a line. The
 caller decides when (``maybe_flush(now_s)`` with a flush interval, ``flush()``;
 ``close()`` flushes). Rotation by size: ``path`` -> ``path.1`` -> ... ``path.keep``.
+
+A full disk (ENOSPC, EFBIG, EDQUOT, any write error) never stops the caller and never
+tears a line: a write that went in part is cut back to its last whole line, the lines
+not written stay pending (at most ``max_pending_bytes``; beyond that the oldest are
+dropped and counted in ``lines_dropped``), ``error`` says what failed, and the next
+flush tries again, so logging resumes by itself when space returns.
 """
 
 from __future__ import annotations
 
+import errno
 import json
+import logging
 import math
 import os
 from pathlib import Path
@@ -23,6 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from companion.samples import Prediction, Status
+
+log = logging.getLogger("companion")
 
 try:  # orjson writes numpy arrays directly and NaN as null; ~5x faster than json
     import orjson
@@ -125,7 +135,8 @@ class PredictionLog:
 
     def __init__(self, path: str | Path, *, rotate_bytes: int = 100 << 20, keep: int = 5,
                  log_cones: bool = False, flush_interval_s: float = 1.0,
-                 flush_bytes: int = 1 << 16, append: bool = True) -> None:
+                 flush_bytes: int = 1 << 16, append: bool = True,
+                 max_pending_bytes: int = 8 << 20) -> None:
         if rotate_bytes < 1:
             raise ValueError(f"rotate_bytes must be >= 1, got {rotate_bytes}")
         if keep < 1:
@@ -137,6 +148,11 @@ class PredictionLog:
         self.flush_interval_s = flush_interval_s
         self.flush_bytes = flush_bytes
         self.lines_written = 0
+        self.lines_dropped = 0
+        self.write_errors = 0
+        self.error: str | None = None  # the last write error while it lasts
+        self.max_pending_bytes = max_pending_bytes
+        self._retry_after_s = 0.0
         self._pending: list[bytes] = []
         self._pending_bytes = 0
         self._last_flush_s: float | None = None
@@ -149,8 +165,22 @@ class PredictionLog:
         line = prediction_line(pred, log_cones=self.log_cones)
         self._pending.append(line)
         self._pending_bytes += len(line)
-        if self._pending_bytes >= self.flush_bytes:
+        if self._pending_bytes >= self.flush_bytes and self.error is None:
             self.flush()
+        elif self._pending_bytes > self.max_pending_bytes:
+            self._drop_oldest()
+
+    def _drop_oldest(self) -> None:
+        """Keep the pending lines within max_pending_bytes while writes fail."""
+        pending = self._pending
+        n = 0
+        size = self._pending_bytes
+        while size > self.max_pending_bytes // 2 and n < len(pending):
+            size -= len(pending[n])
+            n += 1
+        del pending[:n]
+        self._pending_bytes = size
+        self.lines_dropped += n
 
     def maybe_flush(self, now_s: float) -> None:
         """Flush when ``flush_interval_s`` has passed since the last flush (``now_s`` is
@@ -159,26 +189,78 @@ class PredictionLog:
             self._last_flush_s = now_s
             return
         if self._last_flush_s is None or now_s - self._last_flush_s >= self.flush_interval_s:
-            self.flush()
+            if self.error is None or now_s >= self._retry_after_s:
+                self.flush()
+                if self.error is not None:
+                    self._retry_after_s = now_s + max(1.0, self.flush_interval_s)
             self._last_flush_s = now_s
 
-    def flush(self) -> None:
-        if not self._pending or self._fd < 0:
-            return
+    def flush(self) -> bool:
+        """Write the pending lines; False (and ``error`` set) if they could not all go."""
+        if not self._pending or self._fd == -1:
+            return self.error is None
         data = b"".join(self._pending)
+        try:
+            if self._fd == -2:  # a rotation could not open the new file: again
+                self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+                self._size = os.fstat(self._fd).st_size
+            if self._size > 0 and self._size + len(data) > self.rotate_bytes:
+                self._rotate()
+            done = self._write_all(data)
+        except OSError as exc:
+            self._failed(exc)
+            return False
         self._pending.clear()
         self._pending_bytes = 0
-        if self._size > 0 and self._size + len(data) > self.rotate_bytes:
-            self._rotate()
+        self.lines_written += done
+        if self.error is not None:
+            log.warning("prediction log %s: writing again (%d lines dropped meanwhile)",
+                        self.path, self.lines_dropped)
+            self.error = None
+        return True
+
+    def _write_all(self, data: bytes) -> int:
+        """Write ``data`` (whole lines); on an error cut the file back to its last whole
+        line, keep the unwritten lines pending and raise."""
         view = memoryview(data)
-        while view:
-            n = os.write(self._fd, view)
-            view = view[n:]
-        self._size += len(data)
-        self.lines_written += data.count(b"\n")
+        start = self._size
+        written = 0
+        try:
+            while written < len(data):
+                n = os.write(self._fd, view[written:])
+                if n <= 0:
+                    raise OSError(errno.ENOSPC, "write returned 0")
+                written += n
+        except OSError:
+            whole = data.rfind(b"\n", 0, written) + 1  # bytes of whole lines that went in
+            if whole != written:
+                try:
+                    os.ftruncate(self._fd, start + whole)
+                except OSError:
+                    pass
+            self._size = start + whole
+            lines = data.count(b"\n", 0, whole)
+            self.lines_written += lines
+            del self._pending[:lines]
+            self._pending_bytes = sum(len(x) for x in self._pending)
+            raise
+        self._size = start + written
+        return data.count(b"\n")
+
+    def _failed(self, exc: OSError) -> None:
+        self.write_errors += 1
+        what = exc.strerror or str(exc)
+        if self.error is None:
+            log.error("prediction log %s: %s: predictions are kept in memory (up to %d MiB) "
+                      "and written when it works again", self.path, what,
+                      self.max_pending_bytes >> 20)
+        self.error = what
+        if self._pending_bytes > self.max_pending_bytes:
+            self._drop_oldest()
 
     def _rotate(self) -> None:
         os.close(self._fd)
+        self._fd = -2
         for i in range(self.keep - 1, 0, -1):
             src = self.path.with_name(f"{self.path.name}.{i}")
             if src.exists():
@@ -188,10 +270,17 @@ class PredictionLog:
         self._size = 0
 
     def close(self) -> None:
+        if self._fd == -1:
+            return
+        if not self.flush():
+            self.lines_dropped += len(self._pending)
+            log.error("prediction log %s: %d lines could not be written at exit (%s)",
+                      self.path, len(self._pending), self.error)
+            self._pending.clear()
+            self._pending_bytes = 0
         if self._fd >= 0:
-            self.flush()
             os.close(self._fd)
-            self._fd = -1
+        self._fd = -1
 
     def __enter__(self) -> PredictionLog:
         return self

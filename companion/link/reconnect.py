@@ -1,0 +1,158 @@
+"""A link that survives its transport: lost -> reopened with bounded exponential backoff.
+
+A serial device that vanishes, a TCP peer that resets or closes, a socket error: the
+link goes DOWN, and ``poll(now_s)`` reopens it after a delay that starts at
+``initial_s`` and doubles with every failed attempt up to ``max_s``, each delay times a
+random factor in [0.75, 1.25] (jitter: several companions on one bus do not retry in
+step). While DOWN, ``fileno()`` is None so the caller's select() sleeps until
+``next_attempt_s`` (no busy loop). The backoff starts over once a reopened link has
+delivered data. A UDP listener never goes down on its own: a peer that went away is a
+silent link, which the engine reports (``Engine.poll``).
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+from collections.abc import Callable
+
+from companion.link.connection import Link, open_link
+
+log = logging.getLogger("companion")
+
+
+class Backoff:
+    """Delays initial_s, 2 initial_s, 4 initial_s, ... <= max_s, each times U(0.75, 1.25);
+    one that would pass max_s is drawn in [0.75 max_s, max_s] (still jittered)."""
+
+    def __init__(self, initial_s: float, max_s: float, rng: random.Random) -> None:
+        if not 0 < initial_s <= max_s:
+            raise ValueError(f"need 0 < initial_s <= max_s, got {initial_s}, {max_s}")
+        self.initial_s = initial_s
+        self.max_s = max_s
+        self.rng = rng
+        self.attempts = 0
+
+    def next_delay_s(self) -> float:
+        base = min(self.max_s, self.initial_s * (2.0 ** min(self.attempts, 60)))
+        self.attempts += 1
+        d = base * self.rng.uniform(0.75, 1.25)
+        return d if d <= self.max_s else self.max_s * self.rng.uniform(0.75, 1.0)
+
+    def reset(self) -> None:
+        self.attempts = 0
+
+
+class ReconnectingLink:
+    """``Link`` plus DOWN/UP state; see the module docstring.
+
+    ``read()`` returns b"" while down or when nothing waits; a transport error marks
+    the link down (logged once, with the retry delay). ``on_change(state, text)`` is
+    called on every change, for sd_notify STATUS."""
+
+    def __init__(self, url: str, *, source_system: int, source_component: int,
+                 initial_s: float = 0.1, max_s: float = 5.0, rng: random.Random | None = None,
+                 opener: Callable[..., Link] = open_link,
+                 on_change: Callable[[str, str], None] | None = None) -> None:
+        self._url = url
+        self._kw = {"source_system": source_system, "source_component": source_component}
+        self._opener = opener
+        self.backoff = Backoff(initial_s, max_s, rng or random.Random())
+        self.on_change = on_change
+        self.link: Link | None = opener(url, **self._kw)  # the first open may raise
+        self.url = self.link.url
+        self.state = "up"
+        self.reason = ""
+        self.next_attempt_s = float("inf")
+        self.lost_at_s: float | None = None
+        self.losses = 0
+        self.reconnects = 0
+        self.failed_attempts = 0
+        self.last_outage_s: float | None = None
+        self._fresh = False  # reopened, no data yet
+
+    # --- transport ------------------------------------------------------------------
+
+    def fileno(self) -> int | None:
+        return self.link.fileno() if self.link is not None else None
+
+    @property
+    def has_peer(self) -> bool:
+        return self.link is not None and self.link.has_peer
+
+    @property
+    def is_listener(self) -> bool:
+        return self.link is not None and self.link.is_listener
+
+    def read(self, now_s: float) -> bytes:
+        if self.link is None:
+            return b""
+        try:
+            data = self.link.read()
+        except OSError as exc:
+            self.lost(str(exc) or type(exc).__name__, now_s)
+            return b""
+        if data and self._fresh:
+            self._fresh = False
+            self.backoff.reset()
+        return data
+
+    def write(self, packet: bytes) -> None:
+        if self.link is not None:
+            self.link.write(packet)
+
+    def close(self) -> None:
+        if self.link is not None:
+            self.link.close()
+            self.link = None
+
+    # --- state --------------------------------------------------------------------
+
+    def lost(self, reason: str, now_s: float) -> None:
+        if self.link is None:
+            return
+        self.link.close()
+        self.link = None
+        self.state = "down"
+        self.reason = reason
+        self.losses += 1
+        self.lost_at_s = now_s
+        delay = self.backoff.next_delay_s()
+        self.next_attempt_s = now_s + delay
+        log.warning("link %s lost: %s; reconnecting in %.2f s", self.url, reason, delay)
+        self._changed(f"link {self.url} down ({reason}); retry in {delay:.1f} s")
+
+    def poll(self, now_s: float) -> bool:
+        """Try to reopen when due; True if the link came back."""
+        if self.link is not None or now_s < self.next_attempt_s:
+            return False
+        try:
+            self.link = self._opener(self._url, **self._kw)
+        except OSError as exc:
+            self.failed_attempts += 1
+            delay = self.backoff.next_delay_s()
+            self.next_attempt_s = now_s + delay
+            self.reason = str(exc)
+            if self.backoff.attempts <= 3 or self.backoff.attempts % 10 == 0:
+                log.warning("link %s: reconnect attempt %d failed: %s; next in %.2f s",
+                            self.url, self.backoff.attempts, exc, delay)
+            self._changed(f"link {self.url} down ({exc}); retry in {delay:.1f} s")
+            return False
+        self.state = "up"
+        self.reconnects += 1
+        self.next_attempt_s = float("inf")
+        self._fresh = True
+        self.last_outage_s = now_s - self.lost_at_s if self.lost_at_s is not None else None
+        log.info("link %s reconnected after %.2f s (%d attempt%s)", self.url,
+                 self.last_outage_s or 0.0, self.backoff.attempts,
+                 "" if self.backoff.attempts == 1 else "s")
+        self._changed(f"link {self.url} reconnected")
+        return True
+
+    def _changed(self, text: str) -> None:
+        if self.on_change is not None:
+            self.on_change(self.state, text)
+
+    def as_dict(self) -> dict:
+        return {"state": self.state, "losses": self.losses, "reconnects": self.reconnects,
+                "failed_attempts": self.failed_attempts, "last_outage_s": self.last_outage_s}
