@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_pipeline_flight import SteadyTurn, samples
+from test_pipeline_flight import SteadyTurn, feed, samples
 
 from companion.params import PipelineParams
 from companion.pipeline import Pipeline
@@ -23,17 +23,7 @@ def _run(turn: SteadyTurn, t_start_s: float, duration_s: float, terrain: NedTerr
     p = Pipeline(PipelineParams(imu_offset_body_m=turn.imu_offset_body_m), terrain)
     if origin is not None:
         assert p.push_origin(*origin)
-    out = []
-    for kind, s in samples(turn, t_start_s, duration_s):
-        if kind == "imu":
-            r = p.push_imu(s)
-            if r is not None:
-                out.append(r)
-        elif kind == "att":
-            p.push_attitude(s)
-        else:
-            p.push_position(s)
-    return out
+    return feed(p, samples(turn, t_start_s, duration_s))
 
 
 def _first(preds: list, level: Alert) -> float | None:

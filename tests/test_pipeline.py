@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_pipeline_flight import SteadyTurn, samples
+from test_pipeline_flight import SteadyTurn, feed, samples
 
 from companion.params import ConeParams, PipelineParams, PredictionParams
 from companion.pipeline import Pipeline
@@ -20,19 +20,7 @@ def _params(turn: SteadyTurn, mode: str = "gyro", **pred) -> PipelineParams:
 
 
 def _run(p: Pipeline, stream: list, skip=lambda kind, s: False) -> list[Prediction]:
-    out = []
-    for kind, s in stream:
-        if skip(kind, s):
-            continue
-        if kind == "imu":
-            r = p.push_imu(s)
-            if r is not None:
-                out.append(r)
-        elif kind == "att":
-            p.push_attitude(s)
-        else:
-            p.push_position(s)
-    return out
+    return feed(p, stream, skip)
 
 
 TURNS = [

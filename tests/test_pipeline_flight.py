@@ -117,6 +117,22 @@ def samples(turn: SteadyTurn, t_start_s: float, duration_s: float, imu_rate_hz: 
     return out
 
 
+def feed(pipeline, stream, skip=lambda kind, s: False) -> list:
+    """Push a ``samples`` stream through a Pipeline, in order; return its outputs."""
+    out = []
+    push = {"att": pipeline.push_attitude, "pos": pipeline.push_position}
+    for kind, s in stream:
+        if skip(kind, s):
+            continue
+        if kind == "imu":
+            r = pipeline.push_imu(s)
+            if r is not None:
+                out.append(r)
+        else:
+            push[kind](s)
+    return out
+
+
 def test_generator_velocity_and_acceleration_are_derivatives_of_position() -> None:
     turn = SteadyTurn()
     t = np.linspace(55.0, 65.0, 11)
