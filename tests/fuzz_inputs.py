@@ -20,7 +20,6 @@ from __future__ import annotations
 import bisect
 import math
 import os
-import struct
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,7 @@ from test_link_synth import write_turn_tlog
 from companion.link.decode import StreamFramer
 from companion.service.config import load_config
 from companion.service.engine import Engine, make_pipeline
+from sitl_replay.tlog import read_tlog
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,18 +44,6 @@ WANTED_TYPES = ("HIGHRES_IMU", "ATTITUDE", "LOCAL_POSITION_NED", "GPS_GLOBAL_ORI
                 "ATTITUDE_QUATERNION")
 
 
-def _read_records(path: Path) -> list[tuple[int, bytes]]:
-    """(stamp, raw packet) of a tlog written by write_turn_tlog (one packet per record)."""
-    data = path.read_bytes()
-    out = []
-    i = 0
-    while i < len(data):
-        stamp = struct.unpack_from(">Q", data, i)[0]
-        plen = data[i + 9]
-        total = 12 + plen + (13 if data[i + 10] & 1 else 0)
-        out.append((stamp, data[i + 8:i + 8 + total]))
-        i += 8 + total
-    return out
 
 
 @dataclass
@@ -77,7 +65,7 @@ class Harness:
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "turn.tlog"
             write_turn_tlog(path, duration_s=duration_s, seed=seed)
-            self.records = _read_records(path)
+            self.records = read_tlog(path)
         self.config = load_config(ROOT / "config" / "f16.yaml")
         self.pipeline = make_pipeline(self.config)
         parser = mavlink2.MAVLink(None)

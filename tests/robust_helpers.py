@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import socket
-import struct
 import subprocess
 import sys
 import threading
@@ -14,6 +13,8 @@ import time
 from pathlib import Path
 
 import yaml
+
+from sitl_replay.tlog import read_tlog
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink2
@@ -37,14 +38,8 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 
 
 def read_records(path: Path) -> list[tuple[int, bytes]]:
-    data = path.read_bytes()
-    out, i = [], 0
-    while i < len(data):
-        stamp = struct.unpack_from(">Q", data, i)[0]
-        total = 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
-        out.append((stamp, data[i + 8:i + 8 + total]))
-        i += 8 + total
-    return out
+    """(unix µs, raw packet) records of a tlog, read by sitl_replay's own reader."""
+    return read_tlog(path)
 
 
 class DaemonProc:
