@@ -11,6 +11,14 @@ Measured, each the median of REPEATS runs (spread min..max), in this one process
   the smoother; one in 10 emits a Prediction), and all_calls_us: the same plus the
   push_attitude / push_position calls, per IMU sample;
 - core_share: all_calls_us * 200 Hz / 1e6 (target < 5 % of one core);
+- with ground proximity (Pipeline(params, terrain), flat terrain, default GpwsParams: the
+  blend on the 0..30 s path grid every 0.25 s plus GroundProximity.assess each output):
+  "gyro+gpws_clear", the same climbing turn 1000 m above the terrain (no breach on the
+  path: no escape search), and "gyro+gpws_threat", the turn descending at 10 m/s 200 m
+  above the terrain (the path breaches the buffer about 17 s out: the escape search, the
+  worst case; it runs every gpws.escape_interval_s = 0.25 s, every 5th output, and is
+  carried forward between, so predict_us, which repeats one state, measures mostly the
+  carried case and push_imu_us the real mix);
 - for reference: SensorSmoother.step alone, the cones alone, np.cross on two 3-vectors.
 Writes bench/results/bench_predict.json.
 """
@@ -35,14 +43,30 @@ from companion.params import PipelineParams, PredictionParams, SmootherParams  #
 from companion.pipeline import Pipeline  # noqa: E402
 from companion.prediction.cones import cone_edges  # noqa: E402
 from companion.samples import ImuSample  # noqa: E402
+from companion.terrain import FlatTerrain, NedTerrain  # noqa: E402
 
 REPEATS = 7
 DURATION_S = 20.0
 
 
-def _stream() -> list:
+ORIGIN = (47.25, 8.5, 500.0)
+MODES = ("gyro", "paper", "gyro+gpws_clear", "gyro+gpws_threat")
+
+
+def _turn(mode: str) -> SteadyTurn:
+    if mode == "gyro+gpws_threat":
+        return SteadyTurn(climb_mps=-10.0, pos0_ned_m=(100.0, -50.0, -200.0))
+    return SteadyTurn()
+
+
+def _terrain(mode: str) -> NedTerrain | None:
+    if "gpws" not in mode:
+        return None
+    return NedTerrain(FlatTerrain(ORIGIN[2])).with_origin(*ORIGIN)
+
+
+def _stream(turn: SteadyTurn) -> list:
     rng = np.random.default_rng(0)
-    turn = SteadyTurn()
     out = []
     for kind, s in samples(turn, 60.0, DURATION_S):
         if kind == "imu":
@@ -54,7 +78,7 @@ def _stream() -> list:
 
 def _params(mode: str) -> PipelineParams:
     return PipelineParams(imu_offset_body_m=SteadyTurn().imu_offset_body_m,
-                          prediction=PredictionParams(intrinsics=mode))
+                          prediction=PredictionParams(intrinsics=mode.split("+")[0]))
 
 
 def _stats(xs: list[float]) -> dict[str, float]:
@@ -64,7 +88,7 @@ def _stats(xs: list[float]) -> dict[str, float]:
 def bench_stream(stream: list, mode: str) -> tuple[float, float, int]:
     """(µs per push_imu, µs per IMU sample for all calls, outputs) over the whole stream."""
     imu = [s for k, s in stream if k == "imu"]
-    p = Pipeline(_params(mode))
+    p = Pipeline(_params(mode), _terrain(mode))
     push_imu, push_att, push_pos = p.push_imu, p.push_attitude, p.push_position
     n_out = 0
     t_imu = 0.0
@@ -85,7 +109,7 @@ def bench_stream(stream: list, mode: str) -> tuple[float, float, int]:
 
 def bench_predict(stream: list, mode: str, n: int = 400) -> float:
     """µs per Prediction from a settled state (the tick's work without the smoother step)."""
-    p = Pipeline(_params(mode))
+    p = Pipeline(_params(mode), _terrain(mode))
     last = None
     for kind, s in stream[: len(stream) // 4]:
         if kind == "imu":
@@ -136,12 +160,13 @@ def bench_np_cross(n: int = 20000) -> float:
 
 
 def main() -> int:
-    stream = _stream()
+    streams = {mode: _stream(_turn(mode)) for mode in MODES}
     results: dict = {"stream": {"imu_rate_hz": 200.0, "output_rate_hz": 20.0,
                                 "state_rate_hz": 50.0, "duration_s": DURATION_S,
                                 "horizons": 5, "cones": "2 steps x 4 edges"},
                      "repeats": REPEATS}
-    for mode in ("gyro", "paper"):
+    for mode in MODES:
+        stream = streams[mode]
         runs = [bench_stream(stream, mode) for _ in range(REPEATS)]
         preds = [bench_predict(stream, mode) for _ in range(REPEATS)]
         push = _stats([r[0] for r in runs])
@@ -158,16 +183,19 @@ def main() -> int:
     results["np_cross_3vec_us"] = _stats([bench_np_cross() for _ in range(REPEATS)])
     results["predict_over_smoother_ratio"] = (results["gyro"]["predict_us"]["median"]
                                               / results["smoother_step_us"]["median"])
-    print(f"{'quantity':44s} {'median':>9s} {'min':>9s} {'max':>9s}")
-    for mode in ("gyro", "paper"):
+    results["gpws_predict_over_predict_ratio"] = (
+        results["gyro+gpws_threat"]["predict_us"]["median"]
+        / results["gyro"]["predict_us"]["median"])
+    print(f"{'quantity':52s} {'median':>9s} {'min':>9s} {'max':>9s}")
+    for mode in MODES:
         for key in ("predict_us", "push_imu_us", "all_calls_us_per_imu_sample"):
             st = results[mode][key]
-            print(f"{mode + ' ' + key:44s} {st['median']:9.1f} {st['min']:9.1f} {st['max']:9.1f}")
-        print(f"{mode + ' core share at 200 Hz in / 20 Hz out':44s} "
+            print(f"{mode + ' ' + key:52s} {st['median']:9.1f} {st['min']:9.1f} {st['max']:9.1f}")
+        print(f"{mode + ' core share at 200 Hz in / 20 Hz out':52s} "
               f"{100 * results[mode]['core_share']:8.2f}%")
     for key in ("smoother_step_us", "cones_us", "np_cross_3vec_us"):
         st = results[key]
-        print(f"{key:44s} {st['median']:9.1f} {st['min']:9.1f} {st['max']:9.1f}")
+        print(f"{key:52s} {st['median']:9.1f} {st['min']:9.1f} {st['max']:9.1f}")
     out = ROOT / "results" / "bench_predict.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(results, indent=1) + "\n")

@@ -70,6 +70,7 @@ samples is bridged by repeating the new sample, a longer one restarts the smooth
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -106,6 +107,12 @@ _TWO_PI = 2.0 * math.pi
 
 def _wrap(x: float) -> float:
     return (x + math.pi) % _TWO_PI - math.pi
+
+
+def _finite3(x: np.ndarray) -> bool:
+    """All three components finite (per-sample check: plain floats, not numpy calls)."""
+    isfinite = math.isfinite
+    return isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2])
 
 
 class _Ring:
@@ -266,6 +273,10 @@ class Pipeline:
         self._ser_t = np.empty((hx.size, 3))
         self.dropped_attitude = 0
         self.dropped_position = 0
+        # live: an OK prediction comes back without its ground-proximity check, which
+        # finish_gpws() runs, so the trajectory can go out first (same final numbers)
+        self.defer_gpws = False
+        self._gpws_args: tuple | None = None
         self.reset()
 
     # -- public state -------------------------------------------------------------------
@@ -297,6 +308,20 @@ class Pipeline:
         """The GPWS path grid (s after t0), None when GPWS is off."""
         return self._path_t
 
+    @property
+    def gpws_pending(self) -> bool:
+        """True when the last Prediction waits for ``finish_gpws`` (``defer_gpws``)."""
+        return self._gpws_args is not None
+
+    def finish_gpws(self, pred: Prediction) -> Prediction:
+        """``pred`` (the last one push_imu returned) with the ground-proximity check that
+        ``defer_gpws`` postponed: the Prediction push_imu gives without deferral."""
+        args, self._gpws_args = self._gpws_args, None
+        if args is None:
+            return pred
+        r = self._gp.assess(*args)
+        return dataclasses.replace(pred, alert=r.alert, gpws=r.log_fields())
+
     def push_origin(self, lat_deg: float, lon_deg: float, alt_msl_m: float) -> bool:
         """Set the geodetic origin of the NED frame (GPS_GLOBAL_ORIGIN or the config).
 
@@ -324,6 +349,7 @@ class Pipeline:
         self._last_imu_us: int | None = None
         self._next_tick_us: int | None = None
         self._bad_input = False
+        self._gpws_args = None
         if self._gyro is not None:
             self._gyro.reset()
         if self._gp is not None:
@@ -342,7 +368,7 @@ class Pipeline:
     def push_position(self, sample: PositionSample) -> None:
         """Buffer a position + velocity sample (older than the newest buffered one: dropped)."""
         p, v = sample.pos_ned_m, sample.vel_ned_mps
-        if not (np.isfinite(p).all() and np.isfinite(v).all()):
+        if not (_finite3(p) and _finite3(v)):
             self.dropped_position += 1
             return
         if not self._pos.push(int(sample.time_us), p, v):
@@ -361,13 +387,12 @@ class Pipeline:
             elif dt > self._stale_us:
                 self._restart_smoother()
         acc, gyr = sample.accel_body_mps2, sample.gyro_body_radps
-        if not (np.isfinite(acc).all() and np.isfinite(gyr).all()):
+        if not (_finite3(acc) and _finite3(gyr)):
             self._bad_input = True
             self._restart_smoother()
             self._last_imu_us = t_us
-            return self._tick(t_us, None)
+            return self._tick(t_us, False)
         last = self._last_imu_us
-        est = None
         if last is not None and self._k > 0:
             missing = round((t_us - last) / self._imu_period_us) - 1
             if missing > MAX_FILLED_SAMPLES:
@@ -377,12 +402,12 @@ class Pipeline:
                     self._times[self._k % (self._lag + 1)] = last + (i + 1) * (t_us - last) // (
                         missing + 1)
                     self._k += 1
-                    self._smoother.step(acc, gyr)
+                    self._smoother.update(acc, gyr)
         self._times[self._k % (self._lag + 1)] = t_us
         self._k += 1
-        est = self._smoother.step(acc, gyr)
+        self._smoother.update(acc, gyr)  # the estimate only at an output tick (_tick)
         self._last_imu_us = t_us
-        return self._tick(t_us, est)
+        return self._tick(t_us, True)
 
     # -- internals ------------------------------------------------------------------------
     def _restart_smoother(self) -> None:
@@ -391,7 +416,8 @@ class Pipeline:
         if self._gyro is not None:
             self._gyro.reset()
 
-    def _tick(self, t_us: int, est: tuple[np.ndarray, np.ndarray] | None) -> Prediction | None:
+    def _tick(self, t_us: int, stepped: bool) -> Prediction | None:
+        """The output at an output tick; ``stepped``: this sample went into the smoother."""
         nxt = self._next_tick_us
         if nxt is None:
             nxt = -(-t_us // self._period_us) * self._period_us
@@ -403,7 +429,8 @@ class Pipeline:
         if self._bad_input:
             self._bad_input = False
             return self._empty(Status.BAD_INPUT, t0_us, t_us)
-        if est is None or not self._smoother.settled:
+        est = self._smoother.estimate() if stepped and self._smoother.settled else None
+        if est is None:
             return self._empty(Status.SETTLING, t0_us, t_us)
         t0_us = int(self._times[(self._k - 1 - self._lag) % (self._lag + 1)])
         return self._predict(t0_us, t_us, est)
@@ -549,19 +576,20 @@ class Pipeline:
                 hel[:, 0] = s
                 hel_t[:] = 0.0
                 hel_t[:, 0] = 1.0
+            elif self._gyro_mode:  # the helix is only logged (the far path is the turn)
+                helix_frenet(k1h, k2h, s[:nh], out=hel[:nh])
             else:
                 helix_frenet(k1h, k2h, s, out=hel)
-                helix_frenet_tangent(k1h, k2h, s, out=hel_t)
+                helix_frenet_tangent(k1h, k2h, s[:nh], out=hel_t[:nh])
             series_frenet(k1, k2, dk1, s, out=ser)
-            series_frenet_tangent(k1, k2, dk1, s, out=ser_t)
+            series_frenet_tangent(k1, k2, dk1, s[:nh], out=ser_t[:nh])
         F = np.array((fs.t, fs.n, fs.b))  # rows t, n, b: dR_F @ F = L_IF dR_F
         Fh = F if fh is fs else np.array((fh.t, fh.n, fh.b))
-        d_hel = hel @ Fh
+        d_hel = (hel[:nh] if self._gyro_mode and not straight else hel) @ Fh
         d_ser = ser @ F
-        hel_tn = hel_t @ Fh
-        ser_tn = ser_t @ F
+        ser_tn = ser_t[:nh] @ F
         psi_dot = turn_rate_radps(roll, pitch, w[1], w[2])
-        d_circ = circular_continuation(self._zero3, vel, psi_dot, hx)
+        d_circ = circular_continuation(self._zero3, vel, psi_dot, h)
         if self._gyro_mode and not straight:
             # far out: the settling turn, from the steady averages while the averaged
             # helix is a steady turn's (K_W = 1, axis vertical, Eq. 3), else from the
@@ -575,7 +603,7 @@ class Pipeline:
             ws = (1.0 - kw) * self._series_fade
             wh = 1.0 - ws
         else:
-            d_long, long_t = d_hel, hel_tn
+            d_long, long_t = d_hel, hel_t[:nh] @ Fh
             wh, ws = kw, 1.0 - kw
         d_all = wh * d_long + ws * d_ser  # (H + M, 3): output horizons, then the GPWS grid
         d_ned = d_all[:nh]
@@ -592,13 +620,18 @@ class Pipeline:
         hh = h[:, None]
         straight_bl = pos0 + hh * vel
         const_acc = straight_bl + (0.5 * hh * hh) * a_arr
-        circular = d_circ[:nh] + pos0
+        circular = d_circ + pos0
         cones = cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max)
         alert, gpws = Alert.NONE, {}
         if self._gp is not None:
-            r = self._gp.assess(t0_us, pos0, vel, a_arr, np.array((roll, pitch, yaw)),
-                                self._path_t, d_all[nh:] + pos0, kw, self._terrain)
-            alert, gpws = r.alert, r.log_fields()
+            args = (t0_us, pos0.copy(), vel.copy(), a_arr, np.array((roll, pitch, yaw)),
+                    self._path_t, d_all[nh:] + pos0, kw, self._terrain)
+            if self.defer_gpws:  # finish_gpws() adds alert and gpws
+                self._gpws_args = args
+                alert = self._gp.alert
+            else:
+                r = self._gp.assess(*args)
+                alert, gpws = r.alert, r.log_fields()
         return Prediction(
             status=Status.OK, t0_us=t0_us, t_us=t_us, horizons_s=h,
             pos_ned_m=pos0.copy(), vel_ned_mps=vel.copy(),

@@ -144,6 +144,25 @@ class _ChainBank:
     def step(self, y: np.ndarray) -> np.ndarray | None:
         """One sample y (n,) of every channel -> a new array (n, s), the estimate
         X(k-L | k), or None for k < L. Allocates only the returned array."""
+        self.update(y)
+        return self.estimate()
+
+    def estimate(self) -> np.ndarray | None:
+        """The estimate X(k-L | k) after the newest sample k (what ``step`` returned for
+        it), a new array (n, s); None for k < L. A caller that needs the estimate only at
+        some samples calls ``update`` for every sample and this when it needs one."""
+        k = self._k - 1
+        L = self._L
+        if k < L:
+            return None
+        if L == 0:
+            return self._xf_slots[k % (L + 1)].copy()
+        np.matmul(self._windows[k % L], self._G, out=self._est)
+        np.add(self._est2, self._xf_slots[(k + 1) % (L + 1)], out=self._est2)
+        return self._est2.copy()
+
+    def update(self, y: np.ndarray) -> None:
+        """One sample y (n,) of every channel: the filter step only (see ``estimate``)."""
         k = self._k
         L = self._L
         slot = self._xf_slots[k % (L + 1)]
@@ -164,13 +183,6 @@ class _ChainBank:
                 np.multiply(self._r_cols[p], self._K, out=self._tmp)
             np.add(self._pred, self._tmp, out=slot)
         self._k = k + 1
-        if k < L:
-            return None
-        if L == 0:
-            return slot.copy()
-        np.matmul(self._windows[k % L], self._G, out=self._est)
-        np.add(self._est2, self._xf_slots[(k + 1) % (L + 1)], out=self._est2)
-        return self._est2.copy()
 
     def filter(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Filtered states X(k|k) (N, n, s) and innovations r(k) (N, n) over Y (N, n)."""
@@ -356,9 +368,19 @@ class SensorSmoother:
     def step(
         self, accel_body_mps2: np.ndarray, gyro_body_radps: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray] | None:
+        self.update(accel_body_mps2, gyro_body_radps)
+        return self.estimate()
+
+    def update(self, accel_body_mps2: np.ndarray, gyro_body_radps: np.ndarray) -> None:
+        """``step`` without computing the estimate (see ``estimate``)."""
         self._ya[...] = accel_body_mps2
         self._yg[...] = gyro_body_radps
-        est = self._bank.step(self._y)
+        self._bank.update(self._y)
+
+    def estimate(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """What ``step`` returned for the newest sample: (acc, gyro) estimates of the sample
+        L back, or None before L samples; only the samples that need it pay for it."""
+        est = self._bank.estimate()
         if est is None:
             return None
         return est[:3, : self._na], est[3:, : self._ng]

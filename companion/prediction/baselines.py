@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.prediction.helix import helix_functions
+from companion.prediction.helix import SMALL_N, helix_functions, helix_functions_float
 
 
 def straight_line(pos0_ned_m: np.ndarray, vel_ned_mps: np.ndarray, horizons_s: np.ndarray
@@ -37,6 +37,18 @@ def circular_continuation(pos0_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
     Exact to rounding for any turn rate, including 0 (a straight line).
     """
     h = np.asarray(horizons_s, dtype=np.float64)
+    if h.ndim == 1 and h.size <= SMALL_N:  # plain floats, the same operations
+        p0, p1, p2 = float(pos0_ned_m[0]), float(pos0_ned_m[1]), float(pos0_ned_m[2])
+        vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
+        rate = float(turn_rate_radps)
+        vals: list[float] = []
+        for hi in h.tolist():
+            u = rate * hi
+            f2, _, sinc = helix_functions_float(u)
+            S = hi * sinc
+            Cc = hi * u * f2
+            vals += (p0 + vn * S - ve * Cc, p1 + ve * S + vn * Cc, p2 + vd * hi)
+        return np.array(vals).reshape(h.size, 3)
     u = turn_rate_radps * h
     f2, _, sinc = helix_functions(u)
     S = h * sinc  # sin(w h)/w

@@ -65,21 +65,27 @@ def cone_accelerations(vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray,
     nz = math.hypot(fu, fr) / g_mps2
     mu = math.atan2(fr, fu)
     gt = g_mps2 * t[2]
-    g_perp = np.array([-gt * t[0], -gt * t[1], g_mps2 - gt * t[2]])
-    u_arr, r_arr = np.array(u), np.array(r)
-    steps = np.asarray(load_factor_steps, dtype=np.float64)
-    out = np.empty((steps.size, 4, 3))
+    gp0, gp1, gp2 = -gt * t[0], -gt * t[1], g_mps2 - gt * t[2]
+    u0, u1, u2 = u
+    r0, r1, r2 = r
+    steps = np.asarray(load_factor_steps, dtype=np.float64).tolist()
     phi0 = balanced_bank_rad(nz)
     top = max(n_max, nz)
     bottom = min(-n_max, nz)
-    for i, dn in enumerate(steps):
+    cos_mu, sin_mu = math.cos(mu), math.sin(mu)
+    vals: list[float] = []  # plain floats: the same operations as on 3-vectors, faster
+    for dn in steps:
         n_up = min(nz + dn, top)
         n_dn = max(nz - dn, bottom)
         dphi = balanced_bank_rad(n_up) - phi0
-        for j, (n_e, mu_e) in enumerate(((n_up, mu), (n_dn, mu), (n_up, mu + dphi),
-                                         (n_up, mu - dphi))):
-            out[i, j] = g_perp + n_e * g_mps2 * (math.cos(mu_e) * u_arr + math.sin(mu_e) * r_arr)
-    return out
+        mu_r, mu_l = mu + dphi, mu - dphi
+        for n_e, c, s in ((n_up, cos_mu, sin_mu), (n_dn, cos_mu, sin_mu),
+                          (n_up, math.cos(mu_r), math.sin(mu_r)),
+                          (n_up, math.cos(mu_l), math.sin(mu_l))):
+            ng = n_e * g_mps2
+            vals += (gp0 + ng * (c * u0 + s * r0), gp1 + ng * (c * u1 + s * r1),
+                     gp2 + ng * (c * u2 + s * r2))
+    return np.array(vals).reshape(len(steps), 4, 3)
 
 
 def cone_edges(pos0_ned_m: np.ndarray, vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray,

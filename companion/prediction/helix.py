@@ -16,9 +16,13 @@ arrays of k1, k2).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 SERIES_BELOW = 0.25  # |u| below which f2, f3, sinc are their Taylor series
+SMALL_N = 16  # up to this many arc lengths plain floats beat numpy's per-call cost
+_NAN3 = (math.nan, math.nan, math.nan)
 
 
 def _series_f2(u2: np.ndarray) -> np.ndarray:
@@ -36,11 +40,56 @@ def _series_sinc(u2: np.ndarray) -> np.ndarray:
     return 1.0 - u2 * (1 / 6 - u2 * (1 / 120 - u2 * (1 / 5040 - u2 / 362880)))
 
 
+def _direct_functions(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """f2, f3, sinc by their closed forms (for |u| >= SERIES_BELOW)."""
+    sin_u = np.sin(u)
+    half = np.sin(0.5 * u) / (0.5 * u)
+    return 0.5 * half * half, (u - sin_u) / (u * u * u), sin_u / u
+
+
+def helix_functions_float(u: float) -> tuple[float, float, float]:
+    """``helix_functions`` of one float (the same operations, so the same numbers)."""
+    if abs(u) < SERIES_BELOW:
+        u2 = u * u
+        return _series_f2(u2), _series_f3(u2), _series_sinc(u2)
+    if not math.isfinite(u):
+        return _NAN3
+    sin_u = math.sin(u)
+    half = math.sin(0.5 * u) / (0.5 * u)
+    return 0.5 * half * half, (u - sin_u) / (u * u * u), sin_u / u
+
+
+def _small(s: np.ndarray, k1: np.ndarray, k2: np.ndarray) -> bool:
+    return s.ndim == 1 and s.size <= SMALL_N and k1.ndim == 0 and k2.ndim == 0
+
+
+def _into(vals: list[float], n: int, out: np.ndarray | None) -> np.ndarray:
+    if out is None:
+        return np.array(vals).reshape(n, 3)
+    out[...] = np.array(vals).reshape(n, 3)
+    return out
+
+
 def helix_functions(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """f2(u) = (1 - cos u)/u^2, f3(u) = (u - sin u)/u^3 and sinc(u) = sin(u)/u, stable at 0."""
     u = np.asarray(u, dtype=np.float64)
-    u2 = u * u
     small = np.abs(u) < SERIES_BELOW
+    if u.ndim == 1:
+        # the same numbers without evaluating both branches everywhere
+        n_small = int(np.count_nonzero(small))
+        if n_small == 0:
+            return _direct_functions(u)
+        if n_small == u.size:
+            u2 = u * u
+            return _series_f2(u2), _series_f3(u2), _series_sinc(u2)
+        f2, f3, sinc = np.empty(u.size), np.empty(u.size), np.empty(u.size)
+        us = u[small]
+        u2 = us * us
+        f2[small], f3[small], sinc[small] = _series_f2(u2), _series_f3(u2), _series_sinc(u2)
+        big = ~small
+        f2[big], f3[big], sinc[big] = _direct_functions(u[big])
+        return f2, f3, sinc
+    u2 = u * u
     us = np.where(small, 1.0, u)
     sin_u = np.sin(us)
     half = np.sin(0.5 * us) / (0.5 * us)
@@ -60,6 +109,17 @@ def helix_frenet(k1_per_m: float | np.ndarray, k2_per_m: float | np.ndarray,
     s = np.asarray(s_m, dtype=np.float64)
     k1 = np.asarray(k1_per_m, dtype=np.float64)
     k2 = np.asarray(k2_per_m, dtype=np.float64)
+    if _small(s, k1, k2):
+        k1f, k2f = float(k1), float(k2)
+        K = math.sqrt(k1f * k1f + k2f * k2f)
+        kk, k12 = k1f * k1f, k1f * k2f
+        vals: list[float] = []
+        for si in s.tolist():
+            f2, f3, _ = helix_functions_float(K * si)
+            s2 = si * si
+            s3f3 = s2 * si * f3
+            vals += (si - kk * s3f3, k1f * s2 * f2, k12 * s3f3)
+        return _into(vals, s.size, out)
     K = np.sqrt(k1 * k1 + k2 * k2)
     f2, f3, _ = helix_functions(K * s)
     s2 = s * s
@@ -82,6 +142,16 @@ def helix_frenet_tangent(k1_per_m: float | np.ndarray, k2_per_m: float | np.ndar
     s = np.asarray(s_m, dtype=np.float64)
     k1 = np.asarray(k1_per_m, dtype=np.float64)
     k2 = np.asarray(k2_per_m, dtype=np.float64)
+    if _small(s, k1, k2):
+        k1f, k2f = float(k1), float(k2)
+        K = math.sqrt(k1f * k1f + k2f * k2f)
+        kk, k12 = k1f * k1f, k1f * k2f
+        vals: list[float] = []
+        for si in s.tolist():
+            f2, _, sinc = helix_functions_float(K * si)
+            s2f2 = si * si * f2
+            vals += (1.0 - kk * s2f2, k1f * si * sinc, k12 * s2f2)
+        return _into(vals, s.size, out)
     K = np.sqrt(k1 * k1 + k2 * k2)
     f2, _, sinc = helix_functions(K * s)
     s2f2 = s * s * f2

@@ -176,8 +176,9 @@ class HorizonGrid:
         g = self.tau_s.size
         # scratch of settling_turns (up to 2 turns at once), component-major: the grid is
         # the contiguous axis
-        self._chi = np.empty((2, g))
-        self._gam = np.empty((2, g))
+        self._ang = np.empty((6, g))  # chi_b, chi, gamma rows (k each): one cos, one sin
+        self._cos = np.empty((6, g))
+        self._sin = np.empty((6, g))
         self._tmp = np.empty((2, g))
         self._tan = np.empty((2, 3, g))
         self._dep = np.empty((2, 3, g))
@@ -227,41 +228,40 @@ def settling_turns(grid: HorizonGrid, vel_ned_mps, turns) -> list[tuple[np.ndarr
     bases = [vertical_axis_helix(vel_ned_mps, t[2], grid.horizons_s) for t in turns]
     if speed == 0.0:
         return [(base, np.zeros((idx.size, 3))) for base in bases]
-    chi, gam, tmp, tan, seg = grid._chi[:k], grid._gam[:k], grid._tmp[:k], grid._tan[:k], \
-        grid._seg[:k]
+    ang, tmp, tan, seg = grid._ang[:3 * k], grid._tmp[:k], grid._tan[:k], grid._seg[:k]
+    chi_b, chi, gam = ang[:k], ang[k:2 * k], ang[2 * k:]
     tau, lag = grid.tau_s, grid.lag_factor
     chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
-    np.multiply(tau, np.array([t[2] for t in turns])[:, None], out=chi)
-    chi += chi0
+    np.multiply(tau, np.array([t[2] for t in turns])[:, None], out=chi_b)
+    chi_b += chi0
     if not moved[0]:  # (then k == 1)
         cg = vh / speed
-        chi_h = chi[0, idx]
+        chi_h = chi_b[0, idx]
         out_t = np.empty((idx.size, 3))
         out_t[:, 0] = np.cos(chi_h) * cg
         out_t[:, 1] = np.sin(chi_h) * cg
         out_t[:, 2] = vd / speed
         return [(bases[0], out_t)]
     # the departure from the helix: tangent(chi, gamma) - tangent(chi_b, gamma0)
-    dep = grid._dep[:k]
-    cg0 = vh / speed
-    np.cos(chi, out=dep[:, 0])
-    np.sin(chi, out=dep[:, 1])
-    dep[:, :2] *= -cg0
-    dep[:, 2] = -vd / speed
     np.multiply(lag, np.array([tp - tb for tp, _, tb, _, _ in turns])[:, None], out=tmp)
-    chi += tmp
+    np.add(chi_b, tmp, out=chi)
     for i, (_, _, _, track_accel, trend_s) in enumerate(turns):
         if track_accel != 0.0 and trend_s > 0.0:
             chi[i] += track_accel * grid.trend_factor(trend_s)
     np.multiply(lag, np.array([t[1] for t in turns])[:, None], out=gam)
     gam += gam0
-    np.cos(gam, out=tmp)
-    np.cos(chi, out=tan[:, 0])
-    tan[:, 0] *= tmp
-    np.sin(chi, out=tan[:, 1])
-    tan[:, 1] *= tmp
-    np.sin(gam, out=tan[:, 2])
-    tan[:, 2] *= -1.0
+    cos, sin = grid._cos[:3 * k], grid._sin[:3 * k]
+    np.cos(ang, out=cos)
+    np.sin(ang, out=sin)
+    dep = grid._dep[:k]
+    cg0 = vh / speed
+    np.multiply(cos[:k], -cg0, out=dep[:, 0])
+    np.multiply(sin[:k], -cg0, out=dep[:, 1])
+    dep[:, 2] = -vd / speed
+    cos_gam = cos[2 * k:]
+    np.multiply(cos[k:2 * k], cos_gam, out=tan[:, 0])
+    np.multiply(sin[k:2 * k], cos_gam, out=tan[:, 1])
+    np.negative(sin[2 * k:], out=tan[:, 2])
     dep += tan
     np.add(dep[..., 1:], dep[..., :-1], out=seg)
     seg *= grid.half_dt

@@ -12,11 +12,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.prediction.helix import SMALL_N, _into
+
 
 def series_frenet(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float, s_m: np.ndarray,
                   out: np.ndarray | None = None) -> np.ndarray:
     """Eq. 6 at arc lengths ``s_m`` ``(H,)`` -> ``(H, 3)`` (written into ``out`` when given)."""
     s = np.asarray(s_m, dtype=np.float64)
+    if s.ndim == 1 and s.size <= SMALL_N:  # plain floats, the same operations
+        k1, k2, dk1 = float(k1_per_m), float(k2_per_m), float(dk1_ds_per_m2)
+        kk, k12, hk1 = k1 * k1, k1 * k2, 0.5 * k1
+        vals: list[float] = []
+        for si in s.tolist():
+            s2 = si * si
+            s3 = s2 * si / 6.0
+            vals += (si - kk * s3, hk1 * s2 + dk1 * s3, k12 * s3)
+        return _into(vals, s.size, out)
     s2 = s * s
     s3 = s2 * s / 6.0
     if out is None:
@@ -31,6 +42,14 @@ def series_frenet_tangent(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float
                           s_m: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """d/ds of Eq. 6: (1 - k1^2 s^2/2, k1 s + (dk1/ds) s^2/2, k1 k2 s^2/2)."""
     s = np.asarray(s_m, dtype=np.float64)
+    if s.ndim == 1 and s.size <= SMALL_N:  # plain floats, the same operations
+        k1, k2, dk1 = float(k1_per_m), float(k2_per_m), float(dk1_ds_per_m2)
+        kk, k12 = k1 * k1, k1 * k2
+        vals: list[float] = []
+        for si in s.tolist():
+            s2 = 0.5 * si * si
+            vals += (1.0 - kk * s2, k1 * si + dk1 * s2, k12 * s2)
+        return _into(vals, s.size, out)
     s2 = 0.5 * s * s
     if out is None:
         out = np.empty((*s.shape, 3))

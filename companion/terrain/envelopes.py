@@ -28,6 +28,8 @@ envelopes were drawn for (scale 1: the published curves; a small UAV may use 0.2
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 FT_M = 0.3048
@@ -100,3 +102,34 @@ def mode2_inside(height_agl_m: np.ndarray, closure_rate_mps: np.ndarray,
         ceiling = np.minimum(ceiling, top_m)
     with np.errstate(invalid="ignore"):
         return (h >= scale * M2_MIN_H_M) & (h <= ceiling)
+
+
+def _min_nan(a: float, b: float) -> float:
+    """np.minimum of two floats (NaN if either is NaN)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a <= b else b
+
+
+def mode1_level_float(height_agl_m: float, descent_rate_mps: float, scale: float = 1.0) -> int:
+    """``mode1_level`` of one point, in plain floats (the same operations and result)."""
+    h, d = height_agl_m, descent_rate_mps
+    if not (scale * M1_MIN_H_M <= h <= scale * M1_MAX_H_M):
+        return 0
+    inner = _min_nan(scale * M1_INNER_LOW_H0_M + M1_INNER_LOW_SLOPE_S * d,
+                     scale * M1_INNER_UP_H0_M + M1_INNER_UP_SLOPE_S * d)
+    if h < inner:
+        return 2
+    return 1 if h < scale * M1_OUTER_H0_M + M1_OUTER_SLOPE_S * d else 0
+
+
+def mode2_inside_float(height_agl_m: float, closure_rate_mps: float, speed_mps: float,
+                       scale: float = 1.0, top_m: float | None = None) -> bool:
+    """``mode2_inside`` of one point, in plain floats (the same operations and result)."""
+    h, c = height_agl_m, closure_rate_mps
+    ceiling = _min_nan(_min_nan(scale * M2_LOW_H0_M + M2_LOW_SLOPE_S * c,
+                                scale * M2_UP_H0_M + M2_UP_SLOPE_S * c),
+                       float(mode2_top_m(speed_mps, scale)))
+    if top_m is not None:
+        ceiling = _min_nan(ceiling, top_m)
+    return h >= scale * M2_MIN_H_M and h <= ceiling

@@ -24,7 +24,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.samples import Alert
-from companion.terrain.envelopes import mode1_level, mode2_inside
+from companion.terrain.envelopes import (
+    mode1_level,
+    mode1_level_float,
+    mode2_inside,
+    mode2_inside_float,
+)
 from companion.terrain.escape import ESCAPE_NAMES, bank_and_load_factor, escape_paths
 from companion.terrain.grid import TerrainHealth
 from companion.terrain.ned import NedTerrain
@@ -174,12 +179,13 @@ def envelope_levels(params: GpwsParams, height_agl_m: float | None, descent_rate
     top is lowered to ``mode2_top_with_prediction_m``."""
     if height_agl_m is None:
         return 0, False
-    m1 = int(mode1_level(height_agl_m, descent_rate_mps, params.envelope_scale)) \
-        if params.mode1_enabled else 0
+    # one point: the float forms of mode1_level / mode2_inside (same numbers, no numpy calls)
+    m1 = mode1_level_float(float(height_agl_m), float(descent_rate_mps),
+                           params.envelope_scale) if params.mode1_enabled else 0
     top = params.envelope_scale * params.mode2_top_with_prediction_m if with_prediction \
         else None
-    m2 = bool(mode2_inside(height_agl_m, closure_rate_mps, speed_mps, params.envelope_scale,
-                           top)) \
+    m2 = mode2_inside_float(float(height_agl_m), float(closure_rate_mps), float(speed_mps),
+                            params.envelope_scale, top) \
         if params.mode2_enabled and closure_rate_mps is not None else False
     return m1, m2
 
@@ -258,12 +264,15 @@ def assess_path(params: GpwsParams, t_us: int, pos_ned_m: np.ndarray, vel_ned_mp
     caution_s, warning_s = params.lookaheads_s(kw)
     finite = (np.isfinite(pos).all() and np.isfinite(vel).all() and np.isfinite(acc).all()
               and np.isfinite(eul).all() and np.isfinite(t).all() and np.isfinite(path).all()
-              and t.size >= 1 and bool(np.all(np.diff(t) > 0.0)))
+              and t.size >= 1 and bool((t[1:] > t[:-1]).all()))
     if not finite:
         return _empty(t_us, "bad_input", TerrainHealth.UNAVAILABLE, float(vel[2]),
                       caution_s, warning_s)
 
-    query = np.vstack([pos, _probe_point(pos, vel), path])
+    query = np.empty((t.size + 2, 3))  # the state, the closure probe, the path
+    query[0] = pos
+    query[1] = _probe_point(pos, vel)
+    query[2:] = path
     clr_all, ok_all, health = terrain.clearance_m(query)
     if health is TerrainHealth.NO_ORIGIN:
         return _empty(t_us, "no_origin", health, float(vel[2]), caution_s, warning_s)

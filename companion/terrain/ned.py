@@ -16,7 +16,11 @@ from typing import Protocol
 import numpy as np
 import pymap3d
 
-from companion.terrain.grid import TerrainHealth
+from companion.terrain.grid import FlatTerrain, TerrainHealth
+
+# flat terrain: points within this far of the origin (north and east) skip the geodetic
+# conversion (their latitude and longitude are surely finite, the height is the same)
+_FLAT_DIRECT_M = 1.0e7
 
 
 class TerrainModel(Protocol):
@@ -87,6 +91,13 @@ class NedTerrain:
         local vertical). Negative means below the terrain surface.
         """
         p = np.asarray(pos_ned_m, dtype=np.float64).reshape(-1, 3)
+        if self._lat0 is not None and type(self.model) is FlatTerrain and p.shape[0] and \
+                float(np.abs(p[:, :2]).max()) < _FLAT_DIRECT_M:
+            alt = self._h0 - p[:, 2]
+            valid = np.isfinite(alt)
+            clearance = np.where(valid, alt - self.model.elevation_msl_m, np.nan)
+            health = TerrainHealth.OK if bool(valid.all()) else TerrainHealth.UNAVAILABLE
+            return clearance, valid, health
         geo = self.geodetic(p)
         if geo is None:
             return np.full(p.shape[0], np.nan), np.zeros(p.shape[0], dtype=bool), \
