@@ -11,7 +11,9 @@ process per tree (``PYTHONPATH=DIR`` for the old one) that measures:
   without ground proximity (best of 2 inside the child);
 - output_step_us: engine.handle of the IMU frame that emits, to its trajectory packet
   (in-process, no sockets; p50 and p99), busy and after a 4 ms sleep before each IMU
-  frame (the idle between 200 Hz samples live).
+  frame (the idle between 200 Hz samples live);
+- send_us: the same with ``Engine(send=...)`` as live: handle() of the IMU frame that
+  emits, to the trajectory packet handed to send() (before the ground-proximity check).
 
 Medians over ``--repeat`` children per tree, ratio before/after. Writes
 bench/results/bench_ab.json.
@@ -73,6 +75,26 @@ for idle in (0.0, 0.004):
     key = "busy" if idle == 0 else "after_4ms_idle"
     out["output_step_us p50 " + key] = 1e6 * lat[len(lat) // 2]
     out["output_step_us p99 " + key] = 1e6 * lat[int(0.99 * len(lat))]
+for idle in (0.0, 0.004):  # live: handle() sends the trajectory before the GPWS check
+    first = []
+    def send(pkt):
+        if not first:
+            first.append(time.perf_counter())
+    eng = Engine(cfg, send=send)
+    lat = []
+    for stamp, frame in frames:
+        if idle and frame.msgid == MSG_HIGHRES_IMU:
+            time.sleep(idle)
+        first.clear()
+        t = time.perf_counter()
+        eng.handle(frame, stamp)
+        if first:
+            lat.append(first[0] - t)
+        eng.drain()
+    lat.sort()
+    key = "busy" if idle == 0 else "after_4ms_idle"
+    out["send_us p50 " + key] = 1e6 * lat[len(lat) // 2]
+    out["send_us p99 " + key] = 1e6 * lat[int(0.99 * len(lat))]
 print(json.dumps(out))
 '''
 

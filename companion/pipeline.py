@@ -84,7 +84,12 @@ from companion.prediction.baselines import circular_continuation
 from companion.prediction.blend import blend_weight
 from companion.prediction.cones import cone_edges
 from companion.prediction.helix import helix_frenet, helix_frenet_tangent
-from companion.prediction.intrinsics import GyroIntrinsics, vertical_axis_weight
+from companion.prediction.intrinsics import (
+    GyroIntrinsics,
+    SplitTurns,
+    blend_turns,
+    vertical_axis_weight,
+)
 from companion.prediction.series import series_frenet, series_frenet_tangent
 from companion.samples import (
     Alert,
@@ -253,6 +258,11 @@ class Pipeline:
         lever = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         self._gyro = GyroIntrinsics(hx, sig_a, math.sqrt(sig_g[0, 0]), math.sqrt(sig_g[1, 1]),
                                     lever) if self._gyro_mode else None
+        # gyro mode with GPWS: the far path in two parts, so that with defer_gpws the
+        # output horizons go out before the long GPWS grid is integrated (same numbers)
+        self._split = SplitTurns(self._gyro.grid, nh) \
+            if self._gyro is not None and self._gp is not None else None
+        self._far_pending: tuple | None = None
         # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
         self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
         self._min_speed = float(pp.min_speed_mps)
@@ -319,6 +329,13 @@ class Pipeline:
         args, self._gpws_args = self._gpws_args, None
         if args is None:
             return pred
+        far, self._far_pending = self._far_pending, None
+        if far is not None:  # the rest of the far path, from the running sum
+            wt, wh, ws, d_ser, pos0 = far
+            d_far, _ = blend_turns(self._split.far(), wt)
+            path = wh * d_far + ws * d_ser
+            path += pos0
+            args = (*args[:6], path, *args[7:])
         r = self._gp.assess(*args)
         return dataclasses.replace(pred, alert=r.alert, gpws=r.log_fields())
 
@@ -350,6 +367,7 @@ class Pipeline:
         self._next_tick_us: int | None = None
         self._bad_input = False
         self._gpws_args = None
+        self._far_pending = None
         if self._gyro is not None:
             self._gyro.reset()
         if self._gp is not None:
@@ -589,6 +607,7 @@ class Pipeline:
         d_ser = ser @ F
         ser_tn = ser_t[:nh] @ F
         psi_dot = turn_rate_radps(roll, pitch, w[1], w[2])
+        far = None
         d_circ = circular_continuation(self._zero3, vel, psi_dot, h)
         if self._gyro_mode and not straight:
             # far out: the settling turn, from the steady averages while the averaged
@@ -598,15 +617,25 @@ class Pipeline:
             wf = kw
             if fh.status is FrenetStatus.OK:
                 wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
-            d_long, long_t = self._gyro.far_path(vel, speed, roll, pitch, a_avg_n, w_avg,
-                                                 a_n, w, dw, psi_dot, wf)
             ws = (1.0 - kw) * self._series_fade
             wh = 1.0 - ws
+            if self.defer_gpws and self._split is not None:
+                turns, wt = self._gyro.far_turns(vel, speed, roll, pitch, a_avg_n, w_avg,
+                                                 a_n, w, dw, psi_dot, wf)
+                d_long, long_t = blend_turns(self._split.near(vel, turns), wt)
+                far = (wt, wh[nh:], ws[nh:], d_ser[nh:], pos0.copy())
+            else:
+                d_long, long_t = self._gyro.far_path(vel, speed, roll, pitch, a_avg_n,
+                                                     w_avg, a_n, w, dw, psi_dot, wf)
         else:
             d_long, long_t = d_hel, hel_t[:nh] @ Fh
             wh, ws = kw, 1.0 - kw
-        d_all = wh * d_long + ws * d_ser  # (H + M, 3): output horizons, then the GPWS grid
-        d_ned = d_all[:nh]
+        if far is None:
+            d_all = wh * d_long + ws * d_ser  # (H + M, 3): output horizons, then GPWS grid
+            d_ned = d_all[:nh]
+        else:  # the output horizons only; finish_gpws() adds the GPWS grid
+            d_all = None
+            d_ned = wh[:nh] * d_long + ws[:nh] * d_ser[:nh]
         pred = d_ned + pos0
         Rm = np.array(R).reshape(3, 3)
         pred_body = d_ned @ Rm
@@ -625,9 +654,11 @@ class Pipeline:
         alert, gpws = Alert.NONE, {}
         if self._gp is not None:
             args = (t0_us, pos0.copy(), vel.copy(), a_arr, np.array((roll, pitch, yaw)),
-                    self._path_t, d_all[nh:] + pos0, kw, self._terrain)
+                    self._path_t, None if d_all is None else d_all[nh:] + pos0, kw,
+                    self._terrain)
             if self.defer_gpws:  # finish_gpws() adds alert and gpws
                 self._gpws_args = args
+                self._far_pending = far
                 alert = self._gp.alert
             else:
                 r = self._gp.assess(*args)

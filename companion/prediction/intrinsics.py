@@ -407,13 +407,23 @@ class GyroIntrinsics:
         ``heading_rate_radps`` and its trend psi'' over ``TREND_S`` (shorter when the bank
         rate decays: the roll stops in |phi'/phi''|, the trend is carried half of that).
         """
-        grid = self.grid
+        turns, w = self.far_turns(vel_ned_mps, speed_mps, roll, pitch, a_avg_ned_mps2,
+                                  w_avg_body_radps, a_ned_mps2, omega_body_radps,
+                                  domega_body_radps2, heading_rate_radps, steady_weight)
+        return blend_turns(settling_turns(self.grid, vel_ned_mps, turns), w)
+
+    def far_turns(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
+                  a_avg_ned_mps2, w_avg_body_radps, a_ned_mps2, omega_body_radps,
+                  domega_body_radps2, heading_rate_radps: float, steady_weight: float
+                  ) -> tuple[tuple, float | None]:
+        """The ``settling_turns`` parameter sets of ``far_path`` and the steady weight
+        to blend them with (None: a single set, no blend)."""
         if steady_weight > 0.0:
             cp, gp, cb = self.steady_rates(vel_ned_mps, speed_mps, roll, pitch,
                                            a_avg_ned_mps2, w_avg_body_radps)
             steady = (cp, gp, cb, 0.0, TREND_S)
             if steady_weight >= 1.0:
-                return settling_turns(grid, vel_ned_mps, (steady,))[0]
+                return (steady,), None
         cpi, gpi = path_rates(vel_ned_mps, a_ned_mps2)
         psi_dd, phi_d, phi_dd = heading_rate_trend(roll, pitch, omega_body_radps,
                                                    domega_body_radps2)
@@ -423,7 +433,124 @@ class GyroIntrinsics:
             trend_s = min(trend_s, max(0.5 * abs(phi_d / phi_dd), 1e-3))
         transient = (cpi, gpi, heading_rate_radps, psi_dd, trend_s)
         if steady_weight <= 0.0:
-            return settling_turns(grid, vel_ned_mps, (transient,))[0]
-        (d_s, t_s), (d_t, t_t) = settling_turns(grid, vel_ned_mps, (steady, transient))
-        w = steady_weight
-        return w * d_s + (1.0 - w) * d_t, w * t_s + (1.0 - w) * t_t
+            return (transient,), None
+        return (steady, transient), steady_weight
+
+
+def blend_turns(results: list[tuple[np.ndarray, np.ndarray]], w: float | None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """``far_path``'s blend of the steady and transient results, weight ``w`` steady
+    (None: the single result as it is)."""
+    if w is None:
+        return results[0]
+    (d_s, t_s), (d_t, t_t) = results
+    return w * d_s + (1.0 - w) * d_t, w * t_s + (1.0 - w) * t_t
+
+
+class SplitTurns:
+    """``settling_turns`` in two parts, the same numbers to the bit: ``near()`` integrates
+    the grid up to the last of the first ``n_near`` horizons and gives their rows,
+    ``far()`` continues the running sum to the end of the grid and gives the rest. So the
+    output horizons can be sent before the long ground-proximity grid is integrated.
+    The grid's scratch is shared: ``far()`` belongs to the latest ``near()`` only."""
+
+    def __init__(self, grid: HorizonGrid, n_near: int) -> None:
+        if not 1 <= n_near <= grid.index.size:
+            raise ValueError(f"n_near: expected 1 .. {grid.index.size}, got {n_near!r}")
+        self.grid = grid
+        self.n_near = int(n_near)
+        self.cut = int(grid.index[:n_near].max()) + 1  # grid points the near part needs
+        self._state: tuple | None = None
+        self._far_rows: list[tuple[np.ndarray, np.ndarray]] | None = None
+
+    def near(self, vel_ned_mps, turns) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Rows [0, n_near) of each ``settling_turns`` result (displacements, tangents)."""
+        grid, nn = self.grid, self.n_near
+        k = len(turns)
+        if not 1 <= k <= 2:
+            raise ValueError(f"turns: expected 1 or 2 parameter sets, got {k}")
+        self._state = None
+        self._far_rows = None
+        vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
+        vh = math.hypot(vn, ve)
+        speed = math.sqrt(vh * vh + vd * vd)
+        moved = [dchi != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0) for dchi, gp, ta, ts in
+                 ((tp - tb, gp, ta, ts) for tp, gp, tb, ta, ts in turns)]
+        if speed == 0.0 or not all(moved):  # no long integral: the whole result at once
+            full = settling_turns(grid, vel_ned_mps, turns)
+            self._far_rows = [(d[nn:], t[nn:]) for d, t in full]
+            return [(d[:nn], t[:nn]) for d, t in full]
+        bases = [vertical_axis_helix(vel_ned_mps, t[2], grid.horizons_s) for t in turns]
+        chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
+        self._state = (k, turns, bases, chi0, gam0, vh / speed, vd / speed, speed)
+        self._columns(0, self.cut)
+        pos = grid._pos[:k]
+        np.cumsum(grid._seg[:k, :, :self.cut - 1], axis=-1, out=pos[..., 1:self.cut])
+        return self._rows(0, nn)
+
+    def far(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Rows [n_near, H) of the results of the last ``near()``."""
+        if self._state is None:
+            if self._far_rows is None:
+                raise ValueError("far: no near() to continue")
+            return self._far_rows
+        grid, c = self.grid, self.cut
+        k = self._state[0]
+        g = grid.tau_s.size
+        if c < g:
+            self._columns(c, g)
+            pos = grid._pos[:k]
+            run = grid._seg[:k, :, c - 1:].copy()
+            run[..., 0] += pos[..., c - 1]
+            np.cumsum(run, axis=-1, out=pos[..., c:])
+        out = self._rows(self.n_near, grid.index.size)
+        self._state = None
+        return out
+
+    def _columns(self, a: int, b: int) -> None:
+        """Grid columns [a, b) of the angles, tangents and departures, and the trapezoid
+        segments that end in them (element-wise: the same numbers as the whole grid)."""
+        grid = self.grid
+        k, turns, _, chi0, gam0, cg0, sg0, _ = self._state
+        ang = grid._ang[:3 * k, a:b]
+        chi_b, chi, gam = ang[:k], ang[k:2 * k], ang[2 * k:]
+        tau, lag = grid.tau_s[a:b], grid.lag_factor[a:b]
+        tmp = grid._tmp[:k, a:b]
+        np.multiply(tau, np.array([t[2] for t in turns])[:, None], out=chi_b)
+        chi_b += chi0
+        np.multiply(lag, np.array([tp - tb for tp, _, tb, _, _ in turns])[:, None], out=tmp)
+        np.add(chi_b, tmp, out=chi)
+        for i, (_, _, _, track_accel, trend_s) in enumerate(turns):
+            if track_accel != 0.0 and trend_s > 0.0:
+                chi[i] += track_accel * grid.trend_factor(trend_s)[a:b]
+        np.multiply(lag, np.array([t[1] for t in turns])[:, None], out=gam)
+        gam += gam0
+        cos, sin = grid._cos[:3 * k, a:b], grid._sin[:3 * k, a:b]
+        np.cos(ang, out=cos)
+        np.sin(ang, out=sin)
+        dep, tan = grid._dep[:k, :, a:b], grid._tan[:k, :, a:b]
+        np.multiply(cos[:k], -cg0, out=dep[:, 0])
+        np.multiply(sin[:k], -cg0, out=dep[:, 1])
+        dep[:, 2] = -sg0
+        cos_gam = cos[2 * k:]
+        np.multiply(cos[k:2 * k], cos_gam, out=tan[:, 0])
+        np.multiply(sin[k:2 * k], cos_gam, out=tan[:, 1])
+        np.negative(sin[2 * k:], out=tan[:, 2])
+        dep += tan
+        lo = max(a - 1, 0)
+        full_dep = grid._dep[:k]
+        seg = grid._seg[:k, :, lo:b - 1]
+        np.add(full_dep[..., lo + 1:b], full_dep[..., lo:b - 1], out=seg)
+        seg *= grid.half_dt[lo:b - 1]
+
+    def _rows(self, r0: int, r1: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        grid = self.grid
+        k, _, bases, _, _, _, _, speed = self._state
+        idx = grid.index[r0:r1]
+        ph = grid._pos[:k][..., idx]
+        ph *= speed
+        out = []
+        for i, base in enumerate(bases):
+            b = base[r0:r1] + ph[i].T
+            out.append((b, grid._tan[i][:, idx].T.copy()))
+        return out
