@@ -23,6 +23,7 @@ import sys
 import time
 
 from companion.service.config import Config, ConfigError, load_config
+from companion.service.engine import Engine
 from companion.service.logsetup import setup_logging
 
 log = logging.getLogger("companion")
@@ -69,7 +70,6 @@ class Daemon:
     def __init__(self, config: Config, args: argparse.Namespace) -> None:
         from companion.link.connection import open_link
         from companion.link.decode import StreamFramer
-        from companion.service.engine import Engine
         from companion.service.sdnotify import Notifier
 
         self.args = args
@@ -98,7 +98,6 @@ class Daemon:
         self.predlog = _open_predlog(config)
         # send=: the trajectory goes out before the ground-proximity check runs
         self.engine = Engine(config, predlog=self.predlog, send=self._send_now)
-        self._Engine = Engine
         self._stop = False
         self._reload = False
         self._errors = 0
@@ -152,7 +151,7 @@ class Daemon:
             log.warning("reload: vehicle.system_id changes our own HEARTBEAT system id only "
                         "at the next restart")
         try:
-            engine = self._Engine(new, send=self._send_now)
+            engine = Engine(new, send=self._send_now)
         except ValueError as exc:  # TerrainFileError: a DEM that cannot be read
             log.error("reload: %s", exc)
             log.error("reload rejected: keeping the running config")

@@ -172,10 +172,16 @@ def read_geotiff(path: str | Path) -> GeodeticGrid:
             heights[data == nd] = np.nan
     elif data.dtype == np.int16:
         heights[data == HGT_VOID] = np.nan
+    return _grid(p, lat, lon, heights)
+
+
+def _grid(path: Path, lat_deg: np.ndarray, lon_deg: np.ndarray,
+          height_msl_m: np.ndarray) -> GeodeticGrid:
+    """A GeodeticGrid, its complaint about the arrays reported against the file."""
     try:
-        return GeodeticGrid(lat, lon, heights)
+        return GeodeticGrid(lat_deg, lon_deg, height_msl_m)
     except ValueError as e:
-        raise TerrainFileError(f"{p}: {e}") from e
+        raise TerrainFileError(f"{path}: {e}") from e
 
 
 def read_npz(path: str | Path) -> GeodeticGrid:
@@ -190,10 +196,7 @@ def read_npz(path: str | Path) -> GeodeticGrid:
             lat, lon, h = z["lat_deg"], z["lon_deg"], z["height_msl_m"]
     except OSError as e:
         raise TerrainFileError(f"{p}: cannot read as .npz: {e}") from e
-    try:
-        return GeodeticGrid(lat, lon, h)
-    except ValueError as e:
-        raise TerrainFileError(f"{p}: {e}") from e
+    return _grid(p, lat, lon, h)
 
 
 def read_grid_file(path: str | Path) -> GeodeticGrid:

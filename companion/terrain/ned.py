@@ -23,6 +23,16 @@ from companion.terrain.grid import FlatTerrain, TerrainHealth
 _FLAT_DIRECT_M = 1.0e7
 
 
+def _health(valid: np.ndarray) -> TerrainHealth:
+    """OK when every point has terrain under it, else UNAVAILABLE."""
+    return TerrainHealth.OK if bool(valid.all()) else TerrainHealth.UNAVAILABLE
+
+
+def _no_origin(n: int) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
+    """The answer for n points before the NED frame has a geodetic origin."""
+    return np.full(n, np.nan), np.zeros(n, dtype=bool), TerrainHealth.NO_ORIGIN
+
+
 class TerrainModel(Protocol):
     """Anything that gives heights MSL and a validity at latitude/longitude (degrees)."""
 
@@ -96,18 +106,15 @@ class NedTerrain:
             alt = self._h0 - p[:, 2]
             valid = np.isfinite(alt)
             clearance = np.where(valid, alt - self.model.elevation_msl_m, np.nan)
-            health = TerrainHealth.OK if bool(valid.all()) else TerrainHealth.UNAVAILABLE
-            return clearance, valid, health
+            return clearance, valid, _health(valid)
         geo = self.geodetic(p)
         if geo is None:
-            return np.full(p.shape[0], np.nan), np.zeros(p.shape[0], dtype=bool), \
-                TerrainHealth.NO_ORIGIN
+            return _no_origin(p.shape[0])
         lat, lon, alt = geo
         terrain, valid = self.model.height_msl_m(lat, lon)
         valid = valid & np.isfinite(alt)
         clearance = np.where(valid, alt - terrain, np.nan)
-        health = TerrainHealth.OK if bool(valid.all()) else TerrainHealth.UNAVAILABLE
-        return clearance, valid, health
+        return clearance, valid, _health(valid)
 
     def height_msl_m(self, pos_ned_m: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
@@ -115,12 +122,10 @@ class NedTerrain:
         p = np.asarray(pos_ned_m, dtype=np.float64).reshape(-1, 3)
         geo = self.geodetic(p)
         if geo is None:
-            return np.full(p.shape[0], np.nan), np.zeros(p.shape[0], dtype=bool), \
-                TerrainHealth.NO_ORIGIN
+            return _no_origin(p.shape[0])
         lat, lon, _ = geo
         terrain, valid = self.model.height_msl_m(lat, lon)
-        health = TerrainHealth.OK if bool(valid.all()) else TerrainHealth.UNAVAILABLE
-        return np.where(valid, terrain, np.nan), valid, health
+        return np.where(valid, terrain, np.nan), valid, _health(valid)
 
     def terrain_down_m(self, pos_ned_m: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
