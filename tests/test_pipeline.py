@@ -270,3 +270,50 @@ def test_gyro_mode_average_restarts_when_the_turn_changes() -> None:
         assert o.k2_per_m == pytest.approx(k2, abs=1e-6)
         truth = second.position(o.t0_us * 1e-6 + o.horizons_s)
         assert np.max(np.abs(o.pred_ned_m - truth)) < 1.0
+
+
+def test_deferred_ground_proximity_gives_the_same_predictions_as_in_one_step() -> None:
+    """Live (defer_gpws: the trajectory first, finish_gpws after it is sent) and replay
+    (one step) agree to the bit, alerts and GPWS log fields included, through transients
+    (sensor noise switches the far path between one and two settling turns)."""
+    from dataclasses import fields
+
+    from companion.terrain import FlatTerrain, NedTerrain
+
+    turn = SteadyTurn(turn_rate_radps=-math.radians(8.0), climb_mps=-25.0,
+                      pos0_ned_m=(0.0, 0.0, -900.0))
+    rng = np.random.default_rng(7)
+    stream = []
+    for kind, s in samples(turn, 60.0, 12.0):
+        if kind == "imu":
+            s = ImuSample(s.time_us, s.accel_body_mps2 + rng.normal(0.0, 0.3, 3),
+                          s.gyro_body_radps + rng.normal(0.0, 0.01, 3))
+        stream.append((kind, s))
+    origin = (47.25, 8.5, 500.0)
+    outputs = []
+    for defer in (False, True):
+        p = Pipeline(_params(turn), NedTerrain(FlatTerrain(origin[2])))
+        assert p.push_origin(*origin)
+        p.defer_gpws = defer
+        out = []
+        push = {"att": p.push_attitude, "pos": p.push_position}
+        for kind, s in stream:
+            if kind != "imu":
+                push[kind](s)
+                continue
+            r = p.push_imu(s)
+            if r is not None:
+                out.append(p.finish_gpws(r) if p.gpws_pending else r)
+        outputs.append(out)
+    immediate, deferred = outputs
+    assert {r.alert.value for r in immediate} >= {"none", "caution"}
+    assert len(immediate) == len(deferred) > 200
+    for a, b in zip(immediate, deferred, strict=True):
+        for f in fields(Prediction):
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            if isinstance(x, np.ndarray):
+                assert np.array_equal(x, y, equal_nan=True), f.name
+            elif f.name == "baselines_ned_m":
+                assert all(np.array_equal(x[k], y[k], equal_nan=True) for k in x)
+            else:
+                assert x == y or (x != x and y != y), f.name

@@ -12,10 +12,12 @@ from companion.prediction.baselines import circular_continuation
 from companion.prediction.intrinsics import (
     GyroIntrinsics,
     HorizonGrid,
+    SplitTurns,
     SteadyAverage,
     heading_rate_trend,
     path_rates,
     settling_turn,
+    settling_turns,
     significant,
     vertical_axis_weight,
 )
@@ -66,6 +68,55 @@ def test_settling_turn_matches_a_dense_integration_of_its_model(cp, gp, cb, cbd)
     ref = _dense_reference(vel, cp, gp, cb, cbd, 0.5, grid.path_lag_s, H)
     s = np.linalg.norm(vel) * H
     assert np.max(np.linalg.norm(d - ref, axis=1) / s) < 2e-5
+
+
+@pytest.mark.parametrize(("cp", "gp", "cb", "cbd"), [
+    (0.20, 0.0, 0.25, 0.0),
+    (-0.05, -0.01, 0.10, 0.03),
+    (0.6, 0.02, -0.4, -0.2),  # a hard reversal of a slow aircraft's turn
+])
+def test_simpson_panels_beyond_the_output_horizons_are_finer_than_the_trapezoid(cp, gp, cb,
+                                                                               cbd) -> None:
+    """Horizons up to fine_until_s are the trapezoid grid's to the bit; beyond, Simpson
+    panels with a third of the points integrate the path more closely than the trapezoid
+    steps did (compared on the increments after fine_until_s: both share the near part)."""
+    vel = np.array([110.0, -40.0, -8.0])
+    fine = HorizonGrid(H)
+    split = HorizonGrid(H, fine_until_s=3.0)
+    assert split.tau_s.size < 0.35 * fine.tau_s.size
+    d_fine, t_fine = settling_turn(fine, vel, cp, gp, cb, cbd, 0.5)
+    d, t = settling_turn(split, vel, cp, gp, cb, cbd, 0.5)
+    near = H <= 3.0
+    assert np.array_equal(d[near], d_fine[near]) and np.array_equal(t[near], t_fine[near])
+    np.testing.assert_allclose(t, t_fine, rtol=0, atol=1e-14)
+    ref = _dense_reference(vel, cp, gp, cb, cbd, 0.5, split.path_lag_s, H)
+    i = int(np.flatnonzero(H == 3.0)[0])
+    s = np.linalg.norm(vel) * (H[i + 1:] - H[i])
+
+    def increment_error(x):
+        return np.linalg.norm((x[i + 1:] - x[i]) - (ref[i + 1:] - ref[i]), axis=1) / s
+
+    assert np.max(increment_error(d)) < 1e-7
+    assert np.all(increment_error(d) < 0.1 * increment_error(d_fine))
+
+
+def test_split_turns_give_the_whole_integral_to_the_bit() -> None:
+    vel = np.array([110.0, -40.0, -8.0])
+    grid = HorizonGrid(H, fine_until_s=3.0)
+    split = SplitTurns(grid, int(np.sum(H <= 3.0)))
+    for turns in (((0.2, 0.0, 0.25, 0.0, 0.5),),
+                  ((0.2, 0.004, 0.25, 0.0, 0.5), (-0.05, -0.01, 0.1, 0.03, 0.3)),
+                  ((0.25, 0.0, 0.25, 0.0, 0.5), (0.1, 0.0, 0.2, 0.0, 0.5))):
+        whole = settling_turns(grid, vel, turns)
+        near = split.near(vel, turns)
+        far = split.far()
+        for (d, t), (dn, tn), (df, tf) in zip(whole, near, far, strict=True):
+            assert np.array_equal(d, np.concatenate([dn, df]))
+            assert np.array_equal(t, np.concatenate([tn, tf]))
+    with pytest.raises(ValueError, match="far"):
+        split.far()
+    with pytest.raises(ValueError, match="n_near"):
+        SplitTurns(grid, H.size)  # the far horizons are not on the trapezoid part
 
 
 def test_settling_turn_fades_the_flight_path_rate_instead_of_looping() -> None:
@@ -183,6 +234,10 @@ def test_constructors_name_the_bad_argument() -> None:
         HorizonGrid(H, dt_s=0.0)
     with pytest.raises(ValueError, match="path_lag_s"):
         HorizonGrid(H, path_lag_s=-1.0)
+    with pytest.raises(ValueError, match="panel_s"):
+        HorizonGrid(H, panel_s=math.nan)
+    with pytest.raises(ValueError, match="fine_until_s"):
+        HorizonGrid(H, fine_until_s=-1.0)
     with pytest.raises(ValueError, match="jump_gyro_radps"):
         SteadyAverage(0.5, 0.0)
     with pytest.raises(ValueError, match="sigma_gyro_rate_radps2"):

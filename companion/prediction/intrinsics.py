@@ -54,7 +54,8 @@ AXIS_TILT_RAD = 0.1  # helix axes tilted this far from the vertical weigh e^-1
 PATH_LAG_S = 1.0  # the path's rates converge to the body's with this time constant
 TREND_S = 0.5  # the heading-rate trend of a transient is carried this long
 SIGNIFICANCE_SIGMAS = 2.0  # corrections below ~this many noise sigmas are shrunk away
-GRID_DT_S = 0.025  # integration step of the far-range path (trapezoid)
+GRID_DT_S = 0.025  # trapezoid step of the far-range path up to the output horizons
+PANEL_S = 0.25  # Simpson panel width beyond them (the ground-proximity path)
 _MIN_VH_MPS = 1e-3
 
 
@@ -148,12 +149,23 @@ def heading_rate_trend(roll: float, pitch: float, omega_body_radps, domega_body_
 
 
 class HorizonGrid:
-    """Integration grid for ``settling_turn``: 0, then steps of at most ``dt_s`` landing on
-    every horizon. ``tau_s`` (G,), ``index`` (H,) of each horizon in it; the path-lag
-    factor T (1 - e^(-tau/T)) is precomputed."""
+    """Integration grid for ``settling_turn``: 0, then the horizons up to ``fine_until_s``
+    on steps of at most ``dt_s`` (trapezoid rule), then the later ones on Simpson panels
+    of at most ``panel_s``; both land on every horizon. ``tau_s`` (G,), ``index`` (H,) of
+    each horizon in it. Points [0, n_fine) are trapezoid points; the rest alternate a
+    panel's midpoint and its end (a horizon or a point between two).
+
+    The far horizons only feed the ground-proximity path, which needs no more than
+    centimetres: Simpson's rule there is O(panel^4), more accurate on this smooth
+    integrand than the trapezoid's O(dt^2) at a tenth of the points (the departure from
+    the helix varies on the path lag, 1 s, and the turn rate). ``fine_until_s=None``:
+    every horizon on the trapezoid grid. The path-lag factor T (1 - e^(-tau/T)) is
+    precomputed.
+    """
 
     def __init__(self, horizons_s: np.ndarray, dt_s: float = GRID_DT_S,
-                 path_lag_s: float = PATH_LAG_S) -> None:
+                 path_lag_s: float = PATH_LAG_S, fine_until_s: float | None = None,
+                 panel_s: float = PANEL_S) -> None:
         h = np.asarray(horizons_s, dtype=np.float64)
         if h.ndim != 1 or h.size == 0 or not np.all(np.isfinite(h)) or np.any(h < 0):
             raise ValueError(f"horizons_s: expected finite times >= 0, got {horizons_s!r}")
@@ -161,19 +173,32 @@ class HorizonGrid:
             raise ValueError(f"dt_s: must be > 0, got {dt_s!r}")
         if not (math.isfinite(path_lag_s) and path_lag_s > 0):
             raise ValueError(f"path_lag_s: must be > 0, got {path_lag_s!r}")
-        knots = np.unique(np.concatenate([[0.0], h]))
+        if not (math.isfinite(panel_s) and panel_s > 0):
+            raise ValueError(f"panel_s: must be > 0, got {panel_s!r}")
+        if fine_until_s is not None and not fine_until_s >= 0:
+            raise ValueError(f"fine_until_s: must be >= 0 or None, got {fine_until_s!r}")
+        fine_until = math.inf if fine_until_s is None else float(fine_until_s)
+        knots = np.unique(np.concatenate([[0.0], h])).tolist()
         parts = [np.zeros(1)]
-        for i in range(knots.size - 1):
-            a, b = float(knots[i]), float(knots[i + 1])
+        i = 0
+        while i < len(knots) - 1 and knots[i + 1] <= fine_until:
+            a, b = knots[i], knots[i + 1]
             n = max(1, math.ceil((b - a) / dt_s - 1e-9))
             parts.append(np.linspace(a, b, n + 1)[1:])
+            i += 1
+        self.n_fine = sum(p.size for p in parts)
+        for a, b in zip(knots[i:-1], knots[i + 1:], strict=True):
+            n = max(1, math.ceil((b - a) / panel_s - 1e-9))
+            parts.append(np.linspace(a, b, 2 * n + 1)[1:])  # midpoint, end; per panel
         self.tau_s = np.concatenate(parts)
         self.index = np.searchsorted(self.tau_s, h)
         self.horizons_s = h.copy()
-        self.half_dt = 0.5 * np.diff(self.tau_s)
+        nf, g = self.n_fine, self.tau_s.size
+        self.half_dt = 0.5 * np.diff(self.tau_s[:nf])
+        ends = self.tau_s[nf + 1::2]
+        self.panel_sixth = np.diff(np.concatenate([self.tau_s[nf - 1:nf], ends])) / 6.0
         self.path_lag_s = float(path_lag_s)
         self.lag_factor = path_lag_s * -np.expm1(-self.tau_s / path_lag_s)
-        g = self.tau_s.size
         # scratch of settling_turns (up to 2 turns at once), component-major: the grid is
         # the contiguous axis
         self._ang = np.empty((6, g))  # chi_b, chi, gamma rows (k each): one cos, one sin
@@ -182,8 +207,9 @@ class HorizonGrid:
         self._tmp = np.empty((2, g))
         self._tan = np.empty((2, 3, g))
         self._dep = np.empty((2, 3, g))
-        self._seg = np.empty((2, 3, g - 1))
-        self._pos = np.zeros((2, 3, g))
+        self._seg = np.empty((2, 3, max(nf - 1, 0)))
+        self._panel = np.empty((2, 3, ends.size))
+        self._pos = np.zeros((2, 3, g))  # coarse part: valid at panel ends only
 
     def trend_factor(self, trend_s: float) -> np.ndarray:
         """The integral over [0, tau] of T_r (1 - e^(-t/T_r)) dt:
@@ -201,7 +227,7 @@ def settling_turn(grid: HorizonGrid, vel_ned_mps, track_rate_path: float,
     + psi'' T_r (tau - T_r (1 - e^(-tau/T_r))), flight-path angle
     gamma(tau) = gamma0 + gamma'_p T (1 - e^(-tau/T)), T the grid's path lag and T_r
     ``trend_s``; constant speed |V|. Positions: the vertical-axis helix at chi'_b
-    (closed form, ``vertical_axis_helix``) plus the trapezoid-rule integral of the
+    (closed form, ``vertical_axis_helix``) plus the integral over the grid of the
     tangent's departure from it, so a steady turn (chi'_p = chi'_b, gamma'_p = psi'' = 0)
     is exact to rounding at any horizon.
     """
@@ -214,66 +240,131 @@ def settling_turns(grid: HorizonGrid, vel_ned_mps, turns) -> list[tuple[np.ndarr
     path_angle_rate, track_rate_body, track_accel, trend_s), in one pass over the grid:
     the same numbers, half the per-call overhead for the pipeline's steady + transient
     pair."""
-    k = len(turns)
-    if not 1 <= k <= 2:
-        raise ValueError(f"turns: expected 1 or 2 parameter sets, got {k}")
-    vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
-    vh = math.hypot(vn, ve)
-    speed = math.sqrt(vh * vh + vd * vd)
-    idx = grid.index
-    moved = [dchi != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0) for dchi, gp, ta, ts in
-             ((tp - tb, gp, ta, ts) for tp, gp, tb, ta, ts in turns)]
-    if k > 1 and speed != 0.0 and not all(moved):
-        return [settling_turns(grid, vel_ned_mps, (t,))[0] for t in turns]
-    bases = [vertical_axis_helix(vel_ned_mps, t[2], grid.horizons_s) for t in turns]
-    if speed == 0.0:
-        return [(base, np.zeros((idx.size, 3))) for base in bases]
-    ang, tmp, tan, seg = grid._ang[:3 * k], grid._tmp[:k], grid._tan[:k], grid._seg[:k]
-    chi_b, chi, gam = ang[:k], ang[k:2 * k], ang[2 * k:]
-    tau, lag = grid.tau_s, grid.lag_factor
-    chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
-    np.multiply(tau, np.array([t[2] for t in turns])[:, None], out=chi_b)
-    chi_b += chi0
-    if not moved[0]:  # (then k == 1)
-        cg = vh / speed
-        chi_h = chi_b[0, idx]
-        out_t = np.empty((idx.size, 3))
-        out_t[:, 0] = np.cos(chi_h) * cg
-        out_t[:, 1] = np.sin(chi_h) * cg
-        out_t[:, 2] = vd / speed
-        return [(bases[0], out_t)]
-    # the departure from the helix: tangent(chi, gamma) - tangent(chi_b, gamma0)
-    np.multiply(lag, np.array([tp - tb for tp, _, tb, _, _ in turns])[:, None], out=tmp)
-    np.add(chi_b, tmp, out=chi)
-    for i, (_, _, _, track_accel, trend_s) in enumerate(turns):
-        if track_accel != 0.0 and trend_s > 0.0:
-            chi[i] += track_accel * grid.trend_factor(trend_s)
-    np.multiply(lag, np.array([t[1] for t in turns])[:, None], out=gam)
-    gam += gam0
-    cos, sin = grid._cos[:3 * k], grid._sin[:3 * k]
-    np.cos(ang, out=cos)
-    np.sin(ang, out=sin)
-    dep = grid._dep[:k]
-    cg0 = vh / speed
-    np.multiply(cos[:k], -cg0, out=dep[:, 0])
-    np.multiply(sin[:k], -cg0, out=dep[:, 1])
-    dep[:, 2] = -vd / speed
-    cos_gam = cos[2 * k:]
-    np.multiply(cos[k:2 * k], cos_gam, out=tan[:, 0])
-    np.multiply(sin[k:2 * k], cos_gam, out=tan[:, 1])
-    np.negative(sin[2 * k:], out=tan[:, 2])
-    dep += tan
-    np.add(dep[..., 1:], dep[..., :-1], out=seg)
-    seg *= grid.half_dt
-    pos = grid._pos[:k]
-    np.cumsum(seg, axis=-1, out=pos[..., 1:])
-    ph = pos[..., idx]
-    ph *= speed
-    out = []
-    for i, base in enumerate(bases):
-        base += ph[i].T
-        out.append((base, tan[i][:, idx].T.copy()))
-    return out
+    state = _TurnState.start(grid, vel_ned_mps, turns)
+    if state.results is not None:
+        return state.results
+    g = grid.tau_s.size
+    state.columns(0, g)
+    state.integrate(0, g)
+    return state.rows(0, grid.index.size)
+
+
+class _TurnState:
+    """One ``settling_turns`` evaluation in column ranges (so ``SplitTurns`` can stop and
+    resume it): the parameters, the closed-form bases, and the grid's scratch."""
+
+    __slots__ = ("bases", "cg0", "chi0", "gam0", "grid", "k", "results", "sg0", "speed",
+                 "turns")
+
+    @classmethod
+    def start(cls, grid: HorizonGrid, vel_ned_mps, turns) -> _TurnState:
+        """The state to integrate, or (``results`` set) the answer where no integral is
+        needed: zero speed, or a turn with no departure from its helix."""
+        k = len(turns)
+        if not 1 <= k <= 2:
+            raise ValueError(f"turns: expected 1 or 2 parameter sets, got {k}")
+        s = cls()
+        s.grid, s.k, s.turns, s.results = grid, k, turns, None
+        vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
+        vh = math.hypot(vn, ve)
+        speed = math.sqrt(vh * vh + vd * vd)
+        moved = [tp - tb != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0)
+                 for tp, gp, tb, ta, ts in turns]
+        if k > 1 and speed != 0.0 and not all(moved):
+            s.results = [settling_turns(grid, vel_ned_mps, (t,))[0] for t in turns]
+            return s
+        s.bases = [vertical_axis_helix(vel_ned_mps, t[2], grid.horizons_s) for t in turns]
+        idx = grid.index
+        if speed == 0.0:
+            s.results = [(base, np.zeros((idx.size, 3))) for base in s.bases]
+            return s
+        s.chi0, s.gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
+        s.cg0, s.sg0, s.speed = vh / speed, vd / speed, speed
+        if not moved[0]:  # (then k == 1): the helix and its tangent
+            chi_h = grid.tau_s[idx] * turns[0][2]
+            chi_h += s.chi0
+            out_t = np.empty((idx.size, 3))
+            out_t[:, 0] = np.cos(chi_h) * s.cg0
+            out_t[:, 1] = np.sin(chi_h) * s.cg0
+            out_t[:, 2] = s.sg0
+            s.results = [(s.bases[0], out_t)]
+        return s
+
+    def columns(self, a: int, b: int) -> None:
+        """Grid columns [a, b) of the angles, tangents and departures from the helix
+        (element-wise: any split gives the same numbers)."""
+        grid, k, turns = self.grid, self.k, self.turns
+        ang = grid._ang[:3 * k, a:b]
+        chi_b, chi, gam = ang[:k], ang[k:2 * k], ang[2 * k:]
+        tau, lag = grid.tau_s[a:b], grid.lag_factor[a:b]
+        tmp = grid._tmp[:k, a:b]
+        np.multiply(tau, np.array([t[2] for t in turns])[:, None], out=chi_b)
+        chi_b += self.chi0
+        np.multiply(lag, np.array([tp - tb for tp, _, tb, _, _ in turns])[:, None], out=tmp)
+        np.add(chi_b, tmp, out=chi)
+        for i, (_, _, _, track_accel, trend_s) in enumerate(turns):
+            if track_accel != 0.0 and trend_s > 0.0:
+                chi[i] += track_accel * grid.trend_factor(trend_s)[a:b]
+        np.multiply(lag, np.array([t[1] for t in turns])[:, None], out=gam)
+        gam += self.gam0
+        cos, sin = grid._cos[:3 * k, a:b], grid._sin[:3 * k, a:b]
+        np.cos(ang, out=cos)
+        np.sin(ang, out=sin)
+        dep, tan = grid._dep[:k, :, a:b], grid._tan[:k, :, a:b]
+        np.multiply(cos[:k], -self.cg0, out=dep[:, 0])
+        np.multiply(sin[:k], -self.cg0, out=dep[:, 1])
+        dep[:, 2] = -self.sg0
+        cos_gam = cos[2 * k:]
+        np.multiply(cos[k:2 * k], cos_gam, out=tan[:, 0])
+        np.multiply(sin[k:2 * k], cos_gam, out=tan[:, 1])
+        np.negative(sin[2 * k:], out=tan[:, 2])
+        dep += tan
+
+    def integrate(self, a: int, b: int) -> None:
+        """Positions per unit speed at columns [a, b), continuing the running sum from
+        column a - 1 (``columns`` must have filled [a - 1, b)): the trapezoid rule on the
+        fine points; Simpson's on the panels, which are integrated together (b must then
+        be the end of the grid) and give positions at their ends only."""
+        grid, k = self.grid, self.k
+        nf, g = grid.n_fine, grid.tau_s.size
+        dep, pos = grid._dep[:k], grid._pos[:k]
+        if a < nf:
+            b1 = min(b, nf)
+            lo = max(a - 1, 0)
+            seg = grid._seg[:k, :, lo:b1 - 1]
+            np.add(dep[..., lo + 1:b1], dep[..., lo:b1 - 1], out=seg)
+            seg *= grid.half_dt[lo:b1 - 1]
+            if a <= 1:
+                np.cumsum(seg, axis=-1, out=pos[..., 1:b1])
+            else:
+                run = seg.copy()
+                run[..., 0] += pos[..., a - 1]
+                np.cumsum(run, axis=-1, out=pos[..., a:b1])
+        if b > nf:
+            if b != g:
+                raise ValueError(f"integrate: the Simpson panels end at column {g}, not {b}")
+            pan = grid._panel[:k]
+            np.multiply(dep[..., nf:g:2], 4.0, out=pan)  # midpoints
+            ends = dep[..., nf + 1:g:2]
+            pan += ends
+            pan[..., 0] += dep[..., nf - 1]
+            pan[..., 1:] += ends[..., :-1]
+            pan *= grid.panel_sixth
+            pan[..., 0] += pos[..., nf - 1]
+            np.cumsum(pan, axis=-1, out=pos[..., nf + 1:g:2])
+
+    def rows(self, r0: int, r1: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Horizons [r0, r1) of each turn: (displacements, unit tangents)."""
+        grid = self.grid
+        if self.results is not None:
+            return [(d[r0:r1], t[r0:r1]) for d, t in self.results]
+        idx = grid.index[r0:r1]
+        ph = grid._pos[:self.k][..., idx]
+        ph *= self.speed
+        out = []
+        for i, base in enumerate(self.bases):
+            out.append((base[r0:r1] + ph[i].T, grid._tan[i][:, idx].T.copy()))
+        return out
 
 
 def vertical_axis_weight(t, b, k1_per_m: float, k2_per_m: float,
@@ -356,12 +447,14 @@ class GyroIntrinsics:
     ``sigma_accel_mps2``, ``sigma_gyro_radps`` and ``sigma_gyro_rate_radps2`` are the
     steady-state noise (1 sigma) of the smoothed accelerometer, gyro and gyro
     derivative (``FixedLagSmoother`` covariance at the lag); ``lever_m`` is |R_A|.
-    They scale the transient detector and the significance shrinkage.
+    They scale the transient detector and the significance shrinkage. Horizons beyond
+    ``fine_until_s`` (the ground-proximity path) are integrated on the grid's Simpson
+    panels (``HorizonGrid``).
     """
 
     def __init__(self, horizons_s: np.ndarray, sigma_accel_mps2: float,
                  sigma_gyro_radps: float, sigma_gyro_rate_radps2: float,
-                 lever_m: float = 0.0) -> None:
+                 lever_m: float = 0.0, fine_until_s: float | None = None) -> None:
         for name, v in (("sigma_accel_mps2", sigma_accel_mps2),
                         ("sigma_gyro_radps", sigma_gyro_radps),
                         ("sigma_gyro_rate_radps2", sigma_gyro_rate_radps2)):
@@ -369,7 +462,7 @@ class GyroIntrinsics:
                 raise ValueError(f"{name}: must be > 0, got {v!r}")
         if not (math.isfinite(lever_m) and lever_m >= 0):
             raise ValueError(f"lever_m: must be >= 0, got {lever_m!r}")
-        self.grid = HorizonGrid(horizons_s)
+        self.grid = HorizonGrid(horizons_s, fine_until_s=fine_until_s)
         self.average = SteadyAverage(
             TRANSIENT_SIGMAS * math.hypot(sigma_accel_mps2, sigma_gyro_rate_radps2 * lever_m),
             TRANSIENT_SIGMAS * sigma_gyro_radps)
@@ -460,97 +553,26 @@ class SplitTurns:
         self.grid = grid
         self.n_near = int(n_near)
         self.cut = int(grid.index[:n_near].max()) + 1  # grid points the near part needs
-        self._state: tuple | None = None
-        self._far_rows: list[tuple[np.ndarray, np.ndarray]] | None = None
+        if self.cut > grid.n_fine:
+            raise ValueError(f"n_near: the first {n_near} horizons must be on the grid's "
+                             f"trapezoid part (fine_until_s)")
+        self._state: _TurnState | None = None
 
     def near(self, vel_ned_mps, turns) -> list[tuple[np.ndarray, np.ndarray]]:
         """Rows [0, n_near) of each ``settling_turns`` result (displacements, tangents)."""
-        grid, nn = self.grid, self.n_near
-        k = len(turns)
-        if not 1 <= k <= 2:
-            raise ValueError(f"turns: expected 1 or 2 parameter sets, got {k}")
-        self._state = None
-        self._far_rows = None
-        vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
-        vh = math.hypot(vn, ve)
-        speed = math.sqrt(vh * vh + vd * vd)
-        moved = [dchi != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0) for dchi, gp, ta, ts in
-                 ((tp - tb, gp, ta, ts) for tp, gp, tb, ta, ts in turns)]
-        if speed == 0.0 or not all(moved):  # no long integral: the whole result at once
-            full = settling_turns(grid, vel_ned_mps, turns)
-            self._far_rows = [(d[nn:], t[nn:]) for d, t in full]
-            return [(d[:nn], t[:nn]) for d, t in full]
-        bases = [vertical_axis_helix(vel_ned_mps, t[2], grid.horizons_s) for t in turns]
-        chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
-        self._state = (k, turns, bases, chi0, gam0, vh / speed, vd / speed, speed)
-        self._columns(0, self.cut)
-        pos = grid._pos[:k]
-        np.cumsum(grid._seg[:k, :, :self.cut - 1], axis=-1, out=pos[..., 1:self.cut])
-        return self._rows(0, nn)
+        s = self._state = _TurnState.start(self.grid, vel_ned_mps, turns)
+        if s.results is None:
+            s.columns(0, self.cut)
+            s.integrate(0, self.cut)
+        return s.rows(0, self.n_near)
 
     def far(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Rows [n_near, H) of the results of the last ``near()``."""
-        if self._state is None:
-            if self._far_rows is None:
-                raise ValueError("far: no near() to continue")
-            return self._far_rows
-        grid, c = self.grid, self.cut
-        k = self._state[0]
-        g = grid.tau_s.size
-        if c < g:
-            self._columns(c, g)
-            pos = grid._pos[:k]
-            run = grid._seg[:k, :, c - 1:].copy()
-            run[..., 0] += pos[..., c - 1]
-            np.cumsum(run, axis=-1, out=pos[..., c:])
-        out = self._rows(self.n_near, grid.index.size)
-        self._state = None
-        return out
-
-    def _columns(self, a: int, b: int) -> None:
-        """Grid columns [a, b) of the angles, tangents and departures, and the trapezoid
-        segments that end in them (element-wise: the same numbers as the whole grid)."""
-        grid = self.grid
-        k, turns, _, chi0, gam0, cg0, sg0, _ = self._state
-        ang = grid._ang[:3 * k, a:b]
-        chi_b, chi, gam = ang[:k], ang[k:2 * k], ang[2 * k:]
-        tau, lag = grid.tau_s[a:b], grid.lag_factor[a:b]
-        tmp = grid._tmp[:k, a:b]
-        np.multiply(tau, np.array([t[2] for t in turns])[:, None], out=chi_b)
-        chi_b += chi0
-        np.multiply(lag, np.array([tp - tb for tp, _, tb, _, _ in turns])[:, None], out=tmp)
-        np.add(chi_b, tmp, out=chi)
-        for i, (_, _, _, track_accel, trend_s) in enumerate(turns):
-            if track_accel != 0.0 and trend_s > 0.0:
-                chi[i] += track_accel * grid.trend_factor(trend_s)[a:b]
-        np.multiply(lag, np.array([t[1] for t in turns])[:, None], out=gam)
-        gam += gam0
-        cos, sin = grid._cos[:3 * k, a:b], grid._sin[:3 * k, a:b]
-        np.cos(ang, out=cos)
-        np.sin(ang, out=sin)
-        dep, tan = grid._dep[:k, :, a:b], grid._tan[:k, :, a:b]
-        np.multiply(cos[:k], -cg0, out=dep[:, 0])
-        np.multiply(sin[:k], -cg0, out=dep[:, 1])
-        dep[:, 2] = -sg0
-        cos_gam = cos[2 * k:]
-        np.multiply(cos[k:2 * k], cos_gam, out=tan[:, 0])
-        np.multiply(sin[k:2 * k], cos_gam, out=tan[:, 1])
-        np.negative(sin[2 * k:], out=tan[:, 2])
-        dep += tan
-        lo = max(a - 1, 0)
-        full_dep = grid._dep[:k]
-        seg = grid._seg[:k, :, lo:b - 1]
-        np.add(full_dep[..., lo + 1:b], full_dep[..., lo:b - 1], out=seg)
-        seg *= grid.half_dt[lo:b - 1]
-
-    def _rows(self, r0: int, r1: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        grid = self.grid
-        k, _, bases, _, _, _, _, speed = self._state
-        idx = grid.index[r0:r1]
-        ph = grid._pos[:k][..., idx]
-        ph *= speed
-        out = []
-        for i, base in enumerate(bases):
-            b = base[r0:r1] + ph[i].T
-            out.append((b, grid._tan[i][:, idx].T.copy()))
-        return out
+        s, self._state = self._state, None
+        if s is None:
+            raise ValueError("far: no near() to continue")
+        g = self.grid.tau_s.size
+        if s.results is None and self.cut < g:
+            s.columns(self.cut, g)
+            s.integrate(self.cut, g)
+        return s.rows(self.n_near, self.grid.index.size)
