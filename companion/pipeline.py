@@ -257,8 +257,7 @@ class Pipeline:
         sig_g = self._smoother.gyro_model.smoothed_covariance(self._lag)
         lever = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         self._gyro = GyroIntrinsics(hx, sig_a, math.sqrt(sig_g[0, 0]), math.sqrt(sig_g[1, 1]),
-                                    lever, fine_until_s=float(h.max())) \
-            if self._gyro_mode else None
+                                    lever) if self._gyro_mode else None
         # gyro mode with GPWS: the far path in two parts, so that with defer_gpws the
         # output horizons go out before the long GPWS grid is integrated (same numbers)
         self._split = SplitTurns(self._gyro.grid, nh) \

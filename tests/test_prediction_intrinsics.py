@@ -56,53 +56,28 @@ def test_settling_turn_with_body_and_path_agreeing_is_the_vertical_axis_helix(ve
     assert np.all(np.einsum("ij,ij->i", tan, dref) > 0)
 
 
-@pytest.mark.parametrize(("cp", "gp", "cb", "cbd"), [
-    (0.20, 0.0, 0.25, 0.0),      # heading rate still converging to the body's
-    (0.25, 0.004, 0.25, 0.0),    # a decaying pull-up
-    (-0.05, -0.01, 0.10, 0.03),  # a reversal with its heading-rate trend
+@pytest.mark.parametrize(("cp", "gp", "cb", "cbd", "trend_s", "tol"), [
+    (0.20, 0.0, 0.25, 0.0, 0.5, 2e-7),        # heading rate still converging to the body's
+    (0.25, 0.004, 0.25, 0.0, 0.5, 2e-7),      # a decaying pull-up
+    (-0.05, -0.01, 0.10, 0.03, 0.5, 1e-6),    # a reversal with its heading-rate trend
+    (0.6, 0.02, -0.4, -0.2, 0.5, 1e-5),       # a hard reversal of a slow aircraft
+    (0.6, 0.02, -0.4, -0.2, 0.01, 1e-5),      # ... whose roll is about to stop
 ])
-def test_settling_turn_matches_a_dense_integration_of_its_model(cp, gp, cb, cbd) -> None:
+def test_settling_turn_matches_a_dense_integration_of_its_model(cp, gp, cb, cbd, trend_s,
+                                                                 tol) -> None:
+    """Simpson panels of 0.25 s (177 points to 22 s) against 400,000 trapezoid steps."""
     vel = np.array([110.0, -40.0, -8.0])
     grid = HorizonGrid(H)
-    d, _ = settling_turn(grid, vel, cp, gp, cb, cbd, 0.5)
-    ref = _dense_reference(vel, cp, gp, cb, cbd, 0.5, grid.path_lag_s, H)
+    assert grid.tau_s.size == 2 * 4 * 22 + 1
+    d, _ = settling_turn(grid, vel, cp, gp, cb, cbd, trend_s)
+    ref = _dense_reference(vel, cp, gp, cb, cbd, trend_s, grid.path_lag_s, H)
     s = np.linalg.norm(vel) * H
-    assert np.max(np.linalg.norm(d - ref, axis=1) / s) < 2e-5
-
-
-@pytest.mark.parametrize(("cp", "gp", "cb", "cbd"), [
-    (0.20, 0.0, 0.25, 0.0),
-    (-0.05, -0.01, 0.10, 0.03),
-    (0.6, 0.02, -0.4, -0.2),  # a hard reversal of a slow aircraft's turn
-])
-def test_simpson_panels_beyond_the_output_horizons_are_finer_than_the_trapezoid(cp, gp, cb,
-                                                                               cbd) -> None:
-    """Horizons up to fine_until_s are the trapezoid grid's to the bit; beyond, Simpson
-    panels with a third of the points integrate the path more closely than the trapezoid
-    steps did (compared on the increments after fine_until_s: both share the near part)."""
-    vel = np.array([110.0, -40.0, -8.0])
-    fine = HorizonGrid(H)
-    split = HorizonGrid(H, fine_until_s=3.0)
-    assert split.tau_s.size < 0.35 * fine.tau_s.size
-    d_fine, t_fine = settling_turn(fine, vel, cp, gp, cb, cbd, 0.5)
-    d, t = settling_turn(split, vel, cp, gp, cb, cbd, 0.5)
-    near = H <= 3.0
-    assert np.array_equal(d[near], d_fine[near]) and np.array_equal(t[near], t_fine[near])
-    np.testing.assert_allclose(t, t_fine, rtol=0, atol=1e-14)
-    ref = _dense_reference(vel, cp, gp, cb, cbd, 0.5, split.path_lag_s, H)
-    i = int(np.flatnonzero(H == 3.0)[0])
-    s = np.linalg.norm(vel) * (H[i + 1:] - H[i])
-
-    def increment_error(x):
-        return np.linalg.norm((x[i + 1:] - x[i]) - (ref[i + 1:] - ref[i]), axis=1) / s
-
-    assert np.max(increment_error(d)) < 1e-7
-    assert np.all(increment_error(d) < 0.1 * increment_error(d_fine))
+    assert np.max(np.linalg.norm(d - ref, axis=1) / s) < tol
 
 
 def test_split_turns_give_the_whole_integral_to_the_bit() -> None:
     vel = np.array([110.0, -40.0, -8.0])
-    grid = HorizonGrid(H, fine_until_s=3.0)
+    grid = HorizonGrid(H)
     split = SplitTurns(grid, int(np.sum(H <= 3.0)))
     for turns in (((0.2, 0.0, 0.25, 0.0, 0.5),),
                   ((0.2, 0.004, 0.25, 0.0, 0.5), (-0.05, -0.01, 0.1, 0.03, 0.3)),
@@ -116,7 +91,7 @@ def test_split_turns_give_the_whole_integral_to_the_bit() -> None:
     with pytest.raises(ValueError, match="far"):
         split.far()
     with pytest.raises(ValueError, match="n_near"):
-        SplitTurns(grid, H.size)  # the far horizons are not on the trapezoid part
+        SplitTurns(grid, 0)
 
 
 def test_settling_turn_fades_the_flight_path_rate_instead_of_looping() -> None:
@@ -230,14 +205,10 @@ def test_far_path_of_a_steady_turn_is_the_circle_whatever_the_weight() -> None:
 def test_constructors_name_the_bad_argument() -> None:
     with pytest.raises(ValueError, match="horizons_s"):
         HorizonGrid(np.array([1.0, np.nan]))
-    with pytest.raises(ValueError, match="dt_s"):
-        HorizonGrid(H, dt_s=0.0)
     with pytest.raises(ValueError, match="path_lag_s"):
         HorizonGrid(H, path_lag_s=-1.0)
     with pytest.raises(ValueError, match="panel_s"):
-        HorizonGrid(H, panel_s=math.nan)
-    with pytest.raises(ValueError, match="fine_until_s"):
-        HorizonGrid(H, fine_until_s=-1.0)
+        HorizonGrid(H, panel_s=0.0)
     with pytest.raises(ValueError, match="jump_gyro_radps"):
         SteadyAverage(0.5, 0.0)
     with pytest.raises(ValueError, match="sigma_gyro_rate_radps2"):

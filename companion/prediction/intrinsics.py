@@ -42,6 +42,7 @@ angle gamma = atan2(-v_d, |v_h|) (positive climbing).
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -54,8 +55,7 @@ AXIS_TILT_RAD = 0.1  # helix axes tilted this far from the vertical weigh e^-1
 PATH_LAG_S = 1.0  # the path's rates converge to the body's with this time constant
 TREND_S = 0.5  # the heading-rate trend of a transient is carried this long
 SIGNIFICANCE_SIGMAS = 2.0  # corrections below ~this many noise sigmas are shrunk away
-GRID_DT_S = 0.025  # trapezoid step of the far-range path up to the output horizons
-PANEL_S = 0.25  # Simpson panel width beyond them (the ground-proximity path)
+PANEL_S = 0.25  # Simpson panel width of the far-range path's integral
 _MIN_VH_MPS = 1e-3
 
 
@@ -149,56 +149,39 @@ def heading_rate_trend(roll: float, pitch: float, omega_body_radps, domega_body_
 
 
 class HorizonGrid:
-    """Integration grid for ``settling_turn``: 0, then the horizons up to ``fine_until_s``
-    on steps of at most ``dt_s`` (trapezoid rule), then the later ones on Simpson panels
-    of at most ``panel_s``; both land on every horizon. ``tau_s`` (G,), ``index`` (H,) of
-    each horizon in it. Points [0, n_fine) are trapezoid points; the rest alternate a
-    panel's midpoint and its end (a horizon or a point between two).
+    """Integration grid for ``settling_turn``: Simpson panels of at most ``panel_s`` between
+    0 and the horizons, so every horizon is a panel end. ``tau_s`` (G,) = 0, then per
+    panel its midpoint and its end; ``index`` (H,) of each horizon in it.
 
-    The far horizons only feed the ground-proximity path, which needs no more than
-    centimetres: Simpson's rule there is O(panel^4), more accurate on this smooth
-    integrand than the trapezoid's O(dt^2) at a tenth of the points (the departure from
-    the helix varies on the path lag, 1 s, and the turn rate). ``fine_until_s=None``:
-    every horizon on the trapezoid grid. The path-lag factor T (1 - e^(-tau/T)) is
-    precomputed.
+    The integrand (the tangent's departure from the helix) varies on the path lag (1 s),
+    the heading-rate trend (0.5 s) and the turn rate: Simpson's rule, O(panel^4), at
+    0.25 s panels is closer to a dense integral than a trapezoid of 0.025 s steps, at a
+    fifth of the points. The path-lag factor T (1 - e^(-tau/T)) and the trend factor of
+    ``TREND_S`` are precomputed.
     """
 
-    def __init__(self, horizons_s: np.ndarray, dt_s: float = GRID_DT_S,
-                 path_lag_s: float = PATH_LAG_S, fine_until_s: float | None = None,
-                 panel_s: float = PANEL_S) -> None:
+    def __init__(self, horizons_s: np.ndarray, panel_s: float = PANEL_S,
+                 path_lag_s: float = PATH_LAG_S) -> None:
         h = np.asarray(horizons_s, dtype=np.float64)
         if h.ndim != 1 or h.size == 0 or not np.all(np.isfinite(h)) or np.any(h < 0):
             raise ValueError(f"horizons_s: expected finite times >= 0, got {horizons_s!r}")
-        if not (math.isfinite(dt_s) and dt_s > 0):
-            raise ValueError(f"dt_s: must be > 0, got {dt_s!r}")
-        if not (math.isfinite(path_lag_s) and path_lag_s > 0):
-            raise ValueError(f"path_lag_s: must be > 0, got {path_lag_s!r}")
         if not (math.isfinite(panel_s) and panel_s > 0):
             raise ValueError(f"panel_s: must be > 0, got {panel_s!r}")
-        if fine_until_s is not None and not fine_until_s >= 0:
-            raise ValueError(f"fine_until_s: must be >= 0 or None, got {fine_until_s!r}")
-        fine_until = math.inf if fine_until_s is None else float(fine_until_s)
+        if not (math.isfinite(path_lag_s) and path_lag_s > 0):
+            raise ValueError(f"path_lag_s: must be > 0, got {path_lag_s!r}")
         knots = np.unique(np.concatenate([[0.0], h])).tolist()
         parts = [np.zeros(1)]
-        i = 0
-        while i < len(knots) - 1 and knots[i + 1] <= fine_until:
-            a, b = knots[i], knots[i + 1]
-            n = max(1, math.ceil((b - a) / dt_s - 1e-9))
-            parts.append(np.linspace(a, b, n + 1)[1:])
-            i += 1
-        self.n_fine = sum(p.size for p in parts)
-        for a, b in zip(knots[i:-1], knots[i + 1:], strict=True):
+        for a, b in itertools.pairwise(knots):
             n = max(1, math.ceil((b - a) / panel_s - 1e-9))
             parts.append(np.linspace(a, b, 2 * n + 1)[1:])  # midpoint, end; per panel
         self.tau_s = np.concatenate(parts)
         self.index = np.searchsorted(self.tau_s, h)
         self.horizons_s = h.copy()
-        nf, g = self.n_fine, self.tau_s.size
-        self.half_dt = 0.5 * np.diff(self.tau_s[:nf])
-        ends = self.tau_s[nf + 1::2]
-        self.panel_sixth = np.diff(np.concatenate([self.tau_s[nf - 1:nf], ends])) / 6.0
+        self.panel_sixth = np.diff(self.tau_s[::2]) / 6.0
         self.path_lag_s = float(path_lag_s)
         self.lag_factor = path_lag_s * -np.expm1(-self.tau_s / path_lag_s)
+        self._trend = self._trend_factor(TREND_S)
+        g, p = self.tau_s.size, self.panel_sixth.size
         # scratch of settling_turns (up to 2 turns at once), component-major: the grid is
         # the contiguous axis
         self._ang = np.empty((6, g))  # chi_b, chi, gamma rows (k each): one cos, one sin
@@ -207,15 +190,17 @@ class HorizonGrid:
         self._tmp = np.empty((2, g))
         self._tan = np.empty((2, 3, g))
         self._dep = np.empty((2, 3, g))
-        self._seg = np.empty((2, 3, max(nf - 1, 0)))
-        self._panel = np.empty((2, 3, ends.size))
-        self._pos = np.zeros((2, 3, g))  # coarse part: valid at panel ends only
+        self._panel = np.empty((2, 3, p))
+        self._pos = np.zeros((2, 3, p + 1))  # at the panel ends (and 0)
+
+    def _trend_factor(self, trend_s: float) -> np.ndarray:
+        t = self.tau_s
+        return trend_s * (t - trend_s * -np.expm1(-t / trend_s))
 
     def trend_factor(self, trend_s: float) -> np.ndarray:
         """The integral over [0, tau] of T_r (1 - e^(-t/T_r)) dt:
         T_r (tau - T_r (1 - e^(-tau/T_r)))."""
-        t = self.tau_s
-        return trend_s * (t - trend_s * -np.expm1(-t / trend_s))
+        return self._trend if trend_s == TREND_S else self._trend_factor(trend_s)
 
 
 def settling_turn(grid: HorizonGrid, vel_ned_mps, track_rate_path: float,
@@ -243,9 +228,8 @@ def settling_turns(grid: HorizonGrid, vel_ned_mps, turns) -> list[tuple[np.ndarr
     state = _TurnState.start(grid, vel_ned_mps, turns)
     if state.results is not None:
         return state.results
-    g = grid.tau_s.size
-    state.columns(0, g)
-    state.integrate(0, g)
+    state.columns(0, grid.tau_s.size)
+    state.integrate(0, grid.panel_sixth.size)
     return state.rows(0, grid.index.size)
 
 
@@ -304,7 +288,8 @@ class _TurnState:
         np.add(chi_b, tmp, out=chi)
         for i, (_, _, _, track_accel, trend_s) in enumerate(turns):
             if track_accel != 0.0 and trend_s > 0.0:
-                chi[i] += track_accel * grid.trend_factor(trend_s)[a:b]
+                np.multiply(grid.trend_factor(trend_s)[a:b], track_accel, out=tmp[i])
+                chi[i] += tmp[i]
         np.multiply(lag, np.array([t[1] for t in turns])[:, None], out=gam)
         gam += self.gam0
         cos, sin = grid._cos[:3 * k, a:b], grid._sin[:3 * k, a:b]
@@ -320,38 +305,20 @@ class _TurnState:
         np.negative(sin[2 * k:], out=tan[:, 2])
         dep += tan
 
-    def integrate(self, a: int, b: int) -> None:
-        """Positions per unit speed at columns [a, b), continuing the running sum from
-        column a - 1 (``columns`` must have filled [a - 1, b)): the trapezoid rule on the
-        fine points; Simpson's on the panels, which are integrated together (b must then
-        be the end of the grid) and give positions at their ends only."""
+    def integrate(self, p0: int, p1: int) -> None:
+        """Positions per unit speed at the ends of Simpson panels [p0, p1), continuing the
+        running sum from the end of panel p0 - 1 (``columns`` must have filled grid
+        points [2 p0, 2 p1 + 1))."""
         grid, k = self.grid, self.k
-        nf, g = grid.n_fine, grid.tau_s.size
         dep, pos = grid._dep[:k], grid._pos[:k]
-        if a < nf:
-            b1 = min(b, nf)
-            lo = max(a - 1, 0)
-            seg = grid._seg[:k, :, lo:b1 - 1]
-            np.add(dep[..., lo + 1:b1], dep[..., lo:b1 - 1], out=seg)
-            seg *= grid.half_dt[lo:b1 - 1]
-            if a <= 1:
-                np.cumsum(seg, axis=-1, out=pos[..., 1:b1])
-            else:
-                run = seg.copy()
-                run[..., 0] += pos[..., a - 1]
-                np.cumsum(run, axis=-1, out=pos[..., a:b1])
-        if b > nf:
-            if b != g:
-                raise ValueError(f"integrate: the Simpson panels end at column {g}, not {b}")
-            pan = grid._panel[:k]
-            np.multiply(dep[..., nf:g:2], 4.0, out=pan)  # midpoints
-            ends = dep[..., nf + 1:g:2]
-            pan += ends
-            pan[..., 0] += dep[..., nf - 1]
-            pan[..., 1:] += ends[..., :-1]
-            pan *= grid.panel_sixth
-            pan[..., 0] += pos[..., nf - 1]
-            np.cumsum(pan, axis=-1, out=pos[..., nf + 1:g:2])
+        pan = grid._panel[:k, :, p0:p1]
+        np.multiply(dep[..., 2 * p0 + 1:2 * p1 + 1:2], 4.0, out=pan)  # midpoints
+        pan += dep[..., 2 * p0:2 * p1:2]
+        pan += dep[..., 2 * p0 + 2:2 * p1 + 2:2]
+        pan *= grid.panel_sixth[p0:p1]
+        if p0:
+            pan[..., 0] += pos[..., p0]
+        np.cumsum(pan, axis=-1, out=pos[..., p0 + 1:p1 + 1])
 
     def rows(self, r0: int, r1: int) -> list[tuple[np.ndarray, np.ndarray]]:
         """Horizons [r0, r1) of each turn: (displacements, unit tangents)."""
@@ -359,7 +326,7 @@ class _TurnState:
         if self.results is not None:
             return [(d[r0:r1], t[r0:r1]) for d, t in self.results]
         idx = grid.index[r0:r1]
-        ph = grid._pos[:self.k][..., idx]
+        ph = grid._pos[:self.k][..., idx // 2]
         ph *= self.speed
         out = []
         for i, base in enumerate(self.bases):
@@ -447,14 +414,12 @@ class GyroIntrinsics:
     ``sigma_accel_mps2``, ``sigma_gyro_radps`` and ``sigma_gyro_rate_radps2`` are the
     steady-state noise (1 sigma) of the smoothed accelerometer, gyro and gyro
     derivative (``FixedLagSmoother`` covariance at the lag); ``lever_m`` is |R_A|.
-    They scale the transient detector and the significance shrinkage. Horizons beyond
-    ``fine_until_s`` (the ground-proximity path) are integrated on the grid's Simpson
-    panels (``HorizonGrid``).
+    They scale the transient detector and the significance shrinkage.
     """
 
     def __init__(self, horizons_s: np.ndarray, sigma_accel_mps2: float,
                  sigma_gyro_radps: float, sigma_gyro_rate_radps2: float,
-                 lever_m: float = 0.0, fine_until_s: float | None = None) -> None:
+                 lever_m: float = 0.0) -> None:
         for name, v in (("sigma_accel_mps2", sigma_accel_mps2),
                         ("sigma_gyro_radps", sigma_gyro_radps),
                         ("sigma_gyro_rate_radps2", sigma_gyro_rate_radps2)):
@@ -462,7 +427,7 @@ class GyroIntrinsics:
                 raise ValueError(f"{name}: must be > 0, got {v!r}")
         if not (math.isfinite(lever_m) and lever_m >= 0):
             raise ValueError(f"lever_m: must be >= 0, got {lever_m!r}")
-        self.grid = HorizonGrid(horizons_s, fine_until_s=fine_until_s)
+        self.grid = HorizonGrid(horizons_s)
         self.average = SteadyAverage(
             TRANSIENT_SIGMAS * math.hypot(sigma_accel_mps2, sigma_gyro_rate_radps2 * lever_m),
             TRANSIENT_SIGMAS * sigma_gyro_radps)
@@ -542,7 +507,7 @@ def blend_turns(results: list[tuple[np.ndarray, np.ndarray]], w: float | None
 
 class SplitTurns:
     """``settling_turns`` in two parts, the same numbers to the bit: ``near()`` integrates
-    the grid up to the last of the first ``n_near`` horizons and gives their rows,
+    the panels up to the last of the first ``n_near`` horizons and gives their rows,
     ``far()`` continues the running sum to the end of the grid and gives the rest. So the
     output horizons can be sent before the long ground-proximity grid is integrated.
     The grid's scratch is shared: ``far()`` belongs to the latest ``near()`` only."""
@@ -552,18 +517,15 @@ class SplitTurns:
             raise ValueError(f"n_near: expected 1 .. {grid.index.size}, got {n_near!r}")
         self.grid = grid
         self.n_near = int(n_near)
-        self.cut = int(grid.index[:n_near].max()) + 1  # grid points the near part needs
-        if self.cut > grid.n_fine:
-            raise ValueError(f"n_near: the first {n_near} horizons must be on the grid's "
-                             f"trapezoid part (fine_until_s)")
+        self.panels = int(grid.index[:n_near].max()) // 2  # panels the near part needs
         self._state: _TurnState | None = None
 
     def near(self, vel_ned_mps, turns) -> list[tuple[np.ndarray, np.ndarray]]:
         """Rows [0, n_near) of each ``settling_turns`` result (displacements, tangents)."""
         s = self._state = _TurnState.start(self.grid, vel_ned_mps, turns)
         if s.results is None:
-            s.columns(0, self.cut)
-            s.integrate(0, self.cut)
+            s.columns(0, 2 * self.panels + 1)
+            s.integrate(0, self.panels)
         return s.rows(0, self.n_near)
 
     def far(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -571,8 +533,8 @@ class SplitTurns:
         s, self._state = self._state, None
         if s is None:
             raise ValueError("far: no near() to continue")
-        g = self.grid.tau_s.size
-        if s.results is None and self.cut < g:
-            s.columns(self.cut, g)
-            s.integrate(self.cut, g)
-        return s.rows(self.n_near, self.grid.index.size)
+        grid = self.grid
+        if s.results is None and self.panels < grid.panel_sixth.size:
+            s.columns(2 * self.panels + 1, grid.tau_s.size)
+            s.integrate(self.panels, grid.panel_sixth.size)
+        return s.rows(self.n_near, grid.index.size)
