@@ -258,11 +258,9 @@ class Pipeline:
         lever = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         self._gyro = GyroIntrinsics(hx, sig_a, math.sqrt(sig_g[0, 0]), math.sqrt(sig_g[1, 1]),
                                     lever) if self._gyro_mode else None
-        # gyro mode with GPWS: the far path in two parts, so that with defer_gpws the
-        # output horizons go out before the long GPWS grid is integrated (same numbers)
-        self._split = SplitTurns(self._gyro.grid, nh) \
-            if self._gyro is not None and self._gp is not None else None
-        self._far_pending: tuple | None = None
+        # gyro mode: the far path in two parts, the output horizons first, then (with GPWS)
+        # the rest of the grid from the running sum (send_first sends in between)
+        self._turns = SplitTurns(self._gyro.grid, nh) if self._gyro is not None else None
         # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
         self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
         self._min_speed = float(pp.min_speed_mps)
@@ -283,10 +281,17 @@ class Pipeline:
         self._ser_t = np.empty((hx.size, 3))
         self.dropped_attitude = 0
         self.dropped_position = 0
-        # live: an OK prediction comes back without its ground-proximity check, which
-        # finish_gpws() runs, so the trajectory can go out first (same final numbers)
-        self.defer_gpws = False
-        self._gpws_args: tuple | None = None
+        # live: an OK prediction comes back with the trajectory only; finish() adds the
+        # rest after it is sent (the same final numbers)
+        self.send_first = False
+        self._rest: tuple | None = None
+        ro = np.full((h.size, 3), np.nan)
+        ro.setflags(write=False)
+        cones_ro = self._nan_cones.copy()
+        cones_ro.setflags(write=False)
+        self._placeholders = {"helix_pred_ned_m": ro, "series_pred_ned_m": ro,
+                              "pred_body_m": ro, "cones_ned_m": cones_ro,
+                              "baselines_ned_m": {}, "gpws": {}}
         self.reset()
 
     # -- public state -------------------------------------------------------------------
@@ -319,25 +324,19 @@ class Pipeline:
         return self._path_t
 
     @property
-    def gpws_pending(self) -> bool:
-        """True when the last Prediction waits for ``finish_gpws`` (``defer_gpws``)."""
-        return self._gpws_args is not None
+    def unfinished(self) -> bool:
+        """True when the last Prediction waits for ``finish`` (``send_first``)."""
+        return self._rest is not None
 
-    def finish_gpws(self, pred: Prediction) -> Prediction:
-        """``pred`` (the last one push_imu returned) with the ground-proximity check that
-        ``defer_gpws`` postponed: the Prediction push_imu gives without deferral."""
-        args, self._gpws_args = self._gpws_args, None
-        if args is None:
+    def finish(self, pred: Prediction) -> Prediction:
+        """``pred`` (the last one push_imu returned) with the fields ``send_first``
+        postponed (logged helix, series, cockpit view, baselines, cones, ground
+        proximity): the Prediction push_imu gives without ``send_first``, to the bit.
+        The scratch is shared: only the latest prediction can be finished."""
+        rest, self._rest = self._rest, None
+        if rest is None:
             return pred
-        far, self._far_pending = self._far_pending, None
-        if far is not None:  # the rest of the far path, from the running sum
-            wt, wh, ws, d_ser, pos0 = far
-            d_far, _ = blend_turns(self._split.far(), wt)
-            path = wh * d_far + ws * d_ser
-            path += pos0
-            args = (*args[:6], path, *args[7:])
-        r = self._gp.assess(*args)
-        return dataclasses.replace(pred, alert=r.alert, gpws=r.log_fields())
+        return dataclasses.replace(pred, **self._rest_fields(rest))
 
     def push_origin(self, lat_deg: float, lon_deg: float, alt_msl_m: float) -> bool:
         """Set the geodetic origin of the NED frame (GPS_GLOBAL_ORIGIN or the config).
@@ -366,8 +365,7 @@ class Pipeline:
         self._last_imu_us: int | None = None
         self._next_tick_us: int | None = None
         self._bad_input = False
-        self._gpws_args = None
-        self._far_pending = None
+        self._rest = None
         if self._gyro is not None:
             self._gyro.reset()
         if self._gp is not None:
@@ -516,12 +514,13 @@ class Pipeline:
             else:
                 # cubic Hermite on positions and velocities; its derivative for the velocity
                 dt_s = (int(pos.times[i1]) - int(pos.times[i0])) * 1e-6
-                a, b = pos.values[i0], pos.values[i1]
+                a, b = pos.values[i0].tolist(), pos.values[i1].tolist()
                 f2, f3 = f * f, f * f * f
                 h00, h10, h01, h11 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f, 3 * f2 - 2 * f3, f3 - f2
                 d00, d10, d11 = 6 * f2 - 6 * f, 3 * f2 - 4 * f + 1, 3 * f2 - 2 * f
-                pv[:3] = h00 * a[:3] + h01 * b[:3] + dt_s * (h10 * a[3:] + h11 * b[3:])
-                pv[3:] = d00 * (a[:3] - b[:3]) / dt_s + d10 * a[3:] + d11 * b[3:]
+                pv[:] = [h00 * a[j] + h01 * b[j] + dt_s * (h10 * a[j + 3] + h11 * b[j + 3])
+                         for j in (0, 1, 2)] + [d00 * (a[j] - b[j]) / dt_s + d10 * a[j + 3]
+                                                + d11 * b[j + 3] for j in (0, 1, 2)]
         return (r, p, y), pv[:3], pv[3:]
 
     def _predict(self, t0_us: int, t_us: int, est: tuple[np.ndarray, np.ndarray]
@@ -530,6 +529,7 @@ class Pipeline:
         if state is None:
             return self._empty(Status.NO_STATE, t0_us, t_us)
         (roll, pitch, yaw), pos0, vel = state
+        pos0, vel = pos0.copy(), vel.copy()  # (views of the interpolation scratch)
         acc_est, gyr_est = est
         af = acc_est[:, 0].tolist()
         afd = acc_est[:, 1].tolist()
@@ -578,101 +578,115 @@ class Pipeline:
             fh = fs
             k1h, k2h = k1, k2
         speed = fs.speed_mps
-        h, hx, nh = self._horizons, self._hx, self._nh
-        s = speed * hx
-        hel, ser, hel_t, ser_t = self._hel, self._ser, self._hel_t, self._ser_t
-        if straight:
-            hel[:] = 0.0
-            hel[:, 0] = s
-            ser[:] = hel
-            hel_t[:] = 0.0
-            hel_t[:, 0] = 1.0
-            ser_t[:] = hel_t
-        else:
-            if fh.status is FrenetStatus.STRAIGHT:
-                hel[:] = 0.0
-                hel[:, 0] = s
-                hel_t[:] = 0.0
-                hel_t[:, 0] = 1.0
-            elif self._gyro_mode:  # the helix is only logged (the far path is the turn)
-                helix_frenet(k1h, k2h, s[:nh], out=hel[:nh])
-            else:
-                helix_frenet(k1h, k2h, s, out=hel)
-                helix_frenet_tangent(k1h, k2h, s[:nh], out=hel_t[:nh])
-            series_frenet(k1, k2, dk1, s, out=ser)
-            series_frenet_tangent(k1, k2, dk1, s[:nh], out=ser_t[:nh])
+        nh = self._nh
+        s = speed * self._hx
         F = np.array((fs.t, fs.n, fs.b))  # rows t, n, b: dR_F @ F = L_IF dR_F
         Fh = F if fh is fs else np.array((fh.t, fh.n, fh.b))
-        d_hel = (hel[:nh] if self._gyro_mode and not straight else hel) @ Fh
-        d_ser = ser @ F
-        ser_tn = ser_t[:nh] @ F
         psi_dot = turn_rate_radps(roll, pitch, w[1], w[2])
-        far = None
-        d_circ = circular_continuation(self._zero3, vel, psi_dot, h)
+        ser, ser_t = self._ser, self._ser_t
         if self._gyro_mode and not straight:
             # far out: the settling turn, from the steady averages while the averaged
             # helix is a steady turn's (K_W = 1, axis vertical, Eq. 3), else from the
             # instantaneous values and the heading-rate trend; near: the series in
-            # transients
+            # transients. Here the output horizons; the GPWS grid in _rest_fields.
+            series_frenet(k1, k2, dk1, s[:nh], out=ser[:nh])
+            series_frenet_tangent(k1, k2, dk1, s[:nh], out=ser_t[:nh])
+            d_ser = ser[:nh] @ F
             wf = kw
             if fh.status is FrenetStatus.OK:
                 wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
             ws = (1.0 - kw) * self._series_fade
             wh = 1.0 - ws
-            if self.defer_gpws and self._split is not None:
-                turns, wt = self._gyro.far_turns(vel, speed, roll, pitch, a_avg_n, w_avg,
-                                                 a_n, w, dw, psi_dot, wf)
-                d_long, long_t = blend_turns(self._split.near(vel, turns), wt)
-                far = (wt, wh[nh:], ws[nh:], d_ser[nh:], pos0.copy())
+            turns, wt = self._gyro.far_turns(vel, speed, roll, pitch, a_avg_n, w_avg,
+                                             a_n, w, dw, psi_dot, wf)
+            d_long, long_t = blend_turns(self._turns.near(vel, turns), wt)
+            d_ned = wh[:nh] * d_long + ws[:nh] * d_ser
+            pred_vel = speed * (wh[:nh] * long_t + ws[:nh] * (ser_t[:nh] @ F))
+            # the averaged helix (only logged) and the far path's rest
+            helix = (k1h, k2h, fh.status is FrenetStatus.STRAIGHT, s[:nh], Fh)
+            far = (wt, wh[nh:], ws[nh:], k1, k2, dk1, s[nh:], F)
+        else:
+            hel, hel_t = self._hel, self._hel_t
+            if straight:
+                hel[:] = 0.0
+                hel[:, 0] = s
+                ser[:] = hel
+                hel_t[:] = 0.0
+                hel_t[:, 0] = 1.0
+                ser_t[:] = hel_t
             else:
-                d_long, long_t = self._gyro.far_path(vel, speed, roll, pitch, a_avg_n,
-                                                     w_avg, a_n, w, dw, psi_dot, wf)
-        else:
-            d_long, long_t = d_hel, hel_t[:nh] @ Fh
-            wh, ws = kw, 1.0 - kw
-        if far is None:
-            d_all = wh * d_long + ws * d_ser  # (H + M, 3): output horizons, then GPWS grid
+                if fh.status is FrenetStatus.STRAIGHT:
+                    hel[:] = 0.0
+                    hel[:, 0] = s
+                    hel_t[:] = 0.0
+                    hel_t[:, 0] = 1.0
+                else:
+                    helix_frenet(k1h, k2h, s, out=hel)
+                    helix_frenet_tangent(k1h, k2h, s[:nh], out=hel_t[:nh])
+                series_frenet(k1, k2, dk1, s, out=ser)
+                series_frenet_tangent(k1, k2, dk1, s[:nh], out=ser_t[:nh])
+            d_hel = hel @ Fh
+            d_ser = ser @ F
+            d_all = kw * d_hel + (1.0 - kw) * d_ser  # output horizons, then the GPWS grid
             d_ned = d_all[:nh]
-        else:  # the output horizons only; finish_gpws() adds the GPWS grid
-            d_all = None
-            d_ned = wh[:nh] * d_long + ws[:nh] * d_ser[:nh]
-        pred = d_ned + pos0
-        Rm = np.array(R).reshape(3, 3)
-        pred_body = d_ned @ Rm
-        if isinstance(wh, np.ndarray):
-            pred_vel = speed * (wh[:nh] * long_t[:nh] + ws[:nh] * ser_tn[:nh])
-        else:
-            pred_vel = speed * (wh * long_t[:nh] + ws * ser_tn[:nh])
-        helix_ned = d_hel[:nh] + pos0
-        series_ned = d_ser[:nh] + pos0
+            pred_vel = speed * (kw * (hel_t[:nh] @ Fh) + (1.0 - kw) * (ser_t[:nh] @ F))
+            helix = d_hel[:nh]
+            far = d_all[nh:]
+        head = dict(
+            status=Status.OK, t0_us=t0_us, t_us=t_us, horizons_s=self._horizons,
+            pos_ned_m=pos0, vel_ned_mps=vel, pred_ned_m=d_ned + pos0,
+            pred_vel_ned_mps=pred_vel, k1_per_m=k1h, k2_per_m=k2h, dk1_ds_per_m2=dk1, kw=kw,
+            jerk_mps3=jerk, straight=straight)
+        rest = (t0_us, pos0, vel, a_n, (roll, pitch, yaw), R, kw, psi_dot, d_ned, d_ser,
+                helix, far)
+        if self.send_first:
+            self._rest = rest
+            return Prediction(**head, **self._placeholders,
+                              alert=Alert.NONE if self._gp is None else self._gp.alert)
+        return Prediction(**head, **self._rest_fields(rest))
+
+    def _rest_fields(self, rest: tuple) -> dict:
+        """The Prediction fields the trajectory message does not carry: the logged helix,
+        series, cockpit view, baselines and cones, and the ground-proximity check on the
+        rest of the path (the far path's running sum goes on from the output horizons)."""
+        t0_us, pos0, vel, a_n, euler, R, kw, psi_dot, d_ned, d_ser, helix, far = rest
+        h, nh = self._horizons, self._nh
+        if isinstance(helix, tuple):  # gyro mode: the averaged Frenet helix
+            k1h, k2h, flat, s_near, Fh = helix
+            hel = self._hel[:nh]
+            if flat:
+                hel[:] = 0.0
+                hel[:, 0] = s_near
+            else:
+                helix_frenet(k1h, k2h, s_near, out=hel)
+            helix = hel @ Fh
         a_arr = np.array(a_n)
         hh = h[:, None]
         straight_bl = pos0 + hh * vel
-        const_acc = straight_bl + (0.5 * hh * hh) * a_arr
-        circular = d_circ + pos0
-        cones = cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max)
-        alert, gpws = Alert.NONE, {}
+        fields = {
+            "helix_pred_ned_m": helix + pos0,
+            "series_pred_ned_m": d_ser[:nh] + pos0,
+            "pred_body_m": d_ned @ np.array(R).reshape(3, 3),
+            "cones_ned_m": cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max),
+            "baselines_ned_m": {
+                "straight": straight_bl,
+                "const_accel": straight_bl + (0.5 * hh * hh) * a_arr,
+                "circular": circular_continuation(self._zero3, vel, psi_dot, h) + pos0},
+        }
         if self._gp is not None:
-            args = (t0_us, pos0.copy(), vel.copy(), a_arr, np.array((roll, pitch, yaw)),
-                    self._path_t, None if d_all is None else d_all[nh:] + pos0, kw,
-                    self._terrain)
-            if self.defer_gpws:  # finish_gpws() adds alert and gpws
-                self._gpws_args = args
-                self._far_pending = far
-                alert = self._gp.alert
+            if isinstance(far, tuple):
+                wt, wh, ws, k1, k2, dk1, s_far, F = far
+                ser = self._ser[nh:]
+                series_frenet(k1, k2, dk1, s_far, out=ser)
+                d_far, _ = blend_turns(self._turns.far(), wt)
+                path = wh * d_far + ws * (ser @ F)
             else:
-                r = self._gp.assess(*args)
-                alert, gpws = r.alert, r.log_fields()
-        return Prediction(
-            status=Status.OK, t0_us=t0_us, t_us=t_us, horizons_s=h,
-            pos_ned_m=pos0.copy(), vel_ned_mps=vel.copy(),
-            pred_ned_m=pred, pred_vel_ned_mps=pred_vel, helix_pred_ned_m=helix_ned,
-            series_pred_ned_m=series_ned, pred_body_m=pred_body, k1_per_m=k1h, k2_per_m=k2h,
-            dk1_ds_per_m2=dk1, kw=kw, jerk_mps3=jerk, straight=straight, cones_ned_m=cones,
-            baselines_ned_m={"straight": straight_bl, "const_accel": const_acc,
-                             "circular": circular},
-            alert=alert, gpws=gpws,
-        )
+                path = far.copy()
+            path += pos0
+            r = self._gp.assess(t0_us, pos0.copy(), vel.copy(), a_arr, np.array(euler),
+                                self._path_t, path, kw, self._terrain)
+            fields["alert"], fields["gpws"] = r.alert, r.log_fields()
+        return fields
 
 
 def _rot(R: tuple[float, ...], x: tuple[float, float, float] | list[float]

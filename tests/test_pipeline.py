@@ -272,8 +272,8 @@ def test_gyro_mode_average_restarts_when_the_turn_changes() -> None:
         assert np.max(np.abs(o.pred_ned_m - truth)) < 1.0
 
 
-def test_deferred_ground_proximity_gives_the_same_predictions_as_in_one_step() -> None:
-    """Live (defer_gpws: the trajectory first, finish_gpws after it is sent) and replay
+def test_sending_the_trajectory_first_gives_the_same_predictions_as_in_one_step() -> None:
+    """Live (send_first: the trajectory first, finish() after it is sent) and replay
     (one step) agree to the bit, alerts and GPWS log fields included, through transients
     (sensor noise switches the far path between one and two settling turns)."""
     from dataclasses import fields
@@ -294,7 +294,7 @@ def test_deferred_ground_proximity_gives_the_same_predictions_as_in_one_step() -
     for defer in (False, True):
         p = Pipeline(_params(turn), NedTerrain(FlatTerrain(origin[2])))
         assert p.push_origin(*origin)
-        p.defer_gpws = defer
+        p.send_first = defer
         out = []
         push = {"att": p.push_attitude, "pos": p.push_position}
         for kind, s in stream:
@@ -303,7 +303,12 @@ def test_deferred_ground_proximity_gives_the_same_predictions_as_in_one_step() -
                 continue
             r = p.push_imu(s)
             if r is not None:
-                out.append(p.finish_gpws(r) if p.gpws_pending else r)
+                if p.unfinished:
+                    done = p.finish(r)  # what was sent is what the finished one says
+                    assert np.array_equal(r.pred_ned_m, done.pred_ned_m)
+                    assert np.array_equal(r.pred_vel_ned_mps, done.pred_vel_ned_mps)
+                    r = done
+                out.append(r)
         outputs.append(out)
     immediate, deferred = outputs
     assert {r.alert.value for r in immediate} >= {"none", "caution"}
