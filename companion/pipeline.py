@@ -87,7 +87,6 @@ from companion.prediction.helix import helix_frenet, helix_frenet_tangent
 from companion.prediction.intrinsics import (
     GyroIntrinsics,
     SplitTurns,
-    blend_turns,
     vertical_axis_weight,
 )
 from companion.prediction.series import series_frenet, series_frenet_tangent
@@ -597,14 +596,14 @@ class Pipeline:
                 wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
             ws = (1.0 - kw) * self._series_fade
             wh = 1.0 - ws
-            turns, wt = self._gyro.far_turns(vel, speed, roll, pitch, a_avg_n, w_avg,
-                                             a_n, w, dw, psi_dot, wf)
-            d_long, long_t = blend_turns(self._turns.near(vel, turns), wt)
+            turns, weights = self._gyro.far_turns(vel, speed, roll, pitch, a_avg_n, w_avg,
+                                                  a_n, w, dw, psi_dot, wf)
+            d_long, long_t = self._turns.near(vel, turns, weights)
             d_ned = wh[:nh] * d_long + ws[:nh] * d_ser
             pred_vel = speed * (wh[:nh] * long_t + ws[:nh] * (ser_t[:nh] @ F))
             # the averaged helix (only logged) and the far path's rest
             helix = (k1h, k2h, fh.status is FrenetStatus.STRAIGHT, s[:nh], Fh)
-            far = (wt, wh[nh:], ws[nh:], k1, k2, dk1, s[nh:], F)
+            far = (wh[nh:], ws[nh:], k1, k2, dk1, s[nh:], F)
         else:
             hel, hel_t = self._hel, self._hel_t
             if straight:
@@ -675,10 +674,10 @@ class Pipeline:
         }
         if self._gp is not None:
             if isinstance(far, tuple):
-                wt, wh, ws, k1, k2, dk1, s_far, F = far
+                wh, ws, k1, k2, dk1, s_far, F = far
                 ser = self._ser[nh:]
                 series_frenet(k1, k2, dk1, s_far, out=ser)
-                d_far, _ = blend_turns(self._turns.far(), wt)
+                d_far, _ = self._turns.far()
                 path = wh * d_far + ws * (ser @ F)
             else:
                 path = far.copy()

@@ -16,8 +16,8 @@ from companion.prediction.intrinsics import (
     SteadyAverage,
     heading_rate_trend,
     path_rates,
+    settling_path,
     settling_turn,
-    settling_turns,
     significant,
     vertical_axis_weight,
 )
@@ -75,23 +75,36 @@ def test_settling_turn_matches_a_dense_integration_of_its_model(cp, gp, cb, cbd,
     assert np.max(np.linalg.norm(d - ref, axis=1) / s) < tol
 
 
-def test_split_turns_give_the_whole_integral_to_the_bit() -> None:
+def test_a_split_path_and_a_blend_of_two_turns_agree_with_their_parts() -> None:
+    """SplitTurns (near horizons, then the rest) gives the one-pass path; the blend of
+    two turns is the weighted sum of each alone (the integral is linear)."""
     vel = np.array([110.0, -40.0, -8.0])
     grid = HorizonGrid(H)
     split = SplitTurns(grid, int(np.sum(H <= 3.0)))
-    for turns in (((0.2, 0.0, 0.25, 0.0, 0.5),),
-                  ((0.2, 0.004, 0.25, 0.0, 0.5), (-0.05, -0.01, 0.1, 0.03, 0.3)),
-                  ((0.25, 0.0, 0.25, 0.0, 0.5), (0.1, 0.0, 0.2, 0.0, 0.5))):
-        whole = settling_turns(grid, vel, turns)
-        near = split.near(vel, turns)
-        far = split.far()
-        for (d, t), (dn, tn), (df, tf) in zip(whole, near, far, strict=True):
-            assert np.array_equal(d, np.concatenate([dn, df]))
-            assert np.array_equal(t, np.concatenate([tn, tf]))
+    s = np.linalg.norm(vel) * H[:, None]
+    for turns, weights in ((((0.2, 0.0, 0.25, 0.0, 0.5),), (1.0,)),
+                           (((0.2, 0.004, 0.25, 0.0, 0.5), (-0.05, -0.01, 0.1, 0.03, 0.3)),
+                            (0.3, 0.7)),
+                           (((0.25, 0.0, 0.25, 0.0, 0.5), (0.1, 0.0, 0.2, 0.0, 0.5)),
+                            (0.6, 0.4))):
+        d, t = settling_path(grid, vel, turns, weights)
+        dn, tn = split.near(vel, turns, weights)
+        df, tf = split.far()
+        np.testing.assert_allclose(np.concatenate([dn, df]) / s, d / s, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(np.concatenate([tn, tf]), t, rtol=0, atol=1e-15)
+        parts = [settling_turn(grid, vel, *turn) for turn in turns]
+        d_sum = sum(w * p[0] for w, p in zip(weights, parts, strict=True))
+        t_sum = sum(w * p[1] for w, p in zip(weights, parts, strict=True))
+        # (a turn without departure alone is the closed-form helix; in a blend with one
+        # that departs it is integrated too: Simpson's error, ~1e-8 of s at 0.25 rad/s)
+        np.testing.assert_allclose(d / s, d_sum / s, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(t, t_sum, rtol=0, atol=1e-15)
     with pytest.raises(ValueError, match="far"):
         split.far()
     with pytest.raises(ValueError, match="n_near"):
         SplitTurns(grid, 0)
+    with pytest.raises(ValueError, match="weights"):
+        settling_path(grid, vel, ((0.2, 0.0, 0.25, 0.0, 0.5),), (0.5, 0.5))
 
 
 def test_settling_turn_fades_the_flight_path_rate_instead_of_looping() -> None:

@@ -110,6 +110,28 @@ def vertical_axis_helix(vel_ned_mps, rate_radps: float, horizons_s: np.ndarray) 
     return out
 
 
+def vertical_axis_helices(vel_ned_mps, rates_radps, horizons_s: np.ndarray) -> np.ndarray:
+    """``vertical_axis_helix`` for several heading rates at once: (K, H, 3), the same
+    numbers; one numpy pass over all rates when none needs the small-angle series."""
+    h = horizons_s
+    hmax = float(h[-1] if h.size == 1 else h.max())
+    if h.size <= SMALL_N or min(abs(r) for r in rates_radps) * hmax < 1e-3:
+        return np.stack([vertical_axis_helix(vel_ned_mps, r, h) for r in rates_radps])
+    vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
+    r = np.array(rates_radps, dtype=np.float64)[:, None]
+    u = r * h
+    S = np.sin(u)
+    S /= r
+    u *= 0.5
+    C = np.sin(u)
+    C *= C * (2.0 / r)
+    out = np.empty((r.shape[0], h.size, 3))
+    out[..., 0] = vn * S - ve * C
+    out[..., 1] = ve * S + vn * C
+    out[..., 2] = vd * h
+    return out
+
+
 def path_rates(vel_ned_mps, acc_ned_mps2) -> tuple[float, float]:
     """(chi', gamma') of the flight path, rad/s, from the c.g. velocity and acceleration.
 
@@ -149,15 +171,18 @@ def heading_rate_trend(roll: float, pitch: float, omega_body_radps, domega_body_
 
 
 class HorizonGrid:
-    """Integration grid for ``settling_turn``: Simpson panels of at most ``panel_s`` between
-    0 and the horizons, so every horizon is a panel end. ``tau_s`` (G,) = 0, then per
-    panel its midpoint and its end; ``index`` (H,) of each horizon in it.
+    """Integration grid of the settling turn: Simpson panels of at most ``panel_s``
+    between 0 and the horizons, so every horizon is a panel end. ``tau_s`` (G,) = 0, then
+    per panel its midpoint and its end; ``index`` (H,) of each horizon in it;
+    ``weights`` (H, G): the integral from 0 to horizon j of a function sampled on the
+    grid is ``weights[j] @ f``.
 
-    The integrand (the tangent's departure from the helix) varies on the path lag (1 s),
-    the heading-rate trend (0.5 s) and the turn rate: Simpson's rule, O(panel^4), at
-    0.25 s panels is closer to a dense integral than a trapezoid of 0.025 s steps, at a
-    fifth of the points. The path-lag factor T (1 - e^(-tau/T)) and the trend factor of
-    ``TREND_S`` are precomputed.
+    The path (the unit tangent) varies on the path lag (1 s), the heading-rate trend
+    (0.5 s) and the turn rate: Simpson's rule, O(panel^4), at 0.25 s panels is within
+    ~1e-8 of s of a dense integral for an aircraft's turn rates (1e-6 at 1 rad/s), at a
+    fifth of the points a 0.025 s trapezoid needs for 1e-6. The angles are linear in the
+    rows of ``basis`` (1, tau, the path-lag factor T (1 - e^(-tau/T)), the trend factor
+    of ``TREND_S``), precomputed.
     """
 
     def __init__(self, horizons_s: np.ndarray, panel_s: float = PANEL_S,
@@ -174,33 +199,39 @@ class HorizonGrid:
         for a, b in itertools.pairwise(knots):
             n = max(1, math.ceil((b - a) / panel_s - 1e-9))
             parts.append(np.linspace(a, b, 2 * n + 1)[1:])  # midpoint, end; per panel
-        self.tau_s = np.concatenate(parts)
-        self.index = np.searchsorted(self.tau_s, h)
+        tau = self.tau_s = np.concatenate(parts)
+        self.index = np.searchsorted(tau, h)
         self.horizons_s = h.copy()
-        self.panel_sixth = np.diff(self.tau_s[::2]) / 6.0
+        sixth = np.diff(tau[::2]) / 6.0  # per panel
+        cum = np.zeros((sixth.size + 1, tau.size))  # integral weights up to each panel end
+        for p, w6 in enumerate(sixth):
+            cum[p + 1] = cum[p]
+            cum[p + 1, 2 * p:2 * p + 3] += (w6, 4.0 * w6, w6)
+        self.weights = cum[self.index // 2]
         self.path_lag_s = float(path_lag_s)
-        self.lag_factor = path_lag_s * -np.expm1(-self.tau_s / path_lag_s)
-        self._trend = self._trend_factor(TREND_S)
-        g, p = self.tau_s.size, self.panel_sixth.size
-        # scratch of settling_turns (up to 2 turns at once), component-major: the grid is
-        # the contiguous axis
-        self._ang = np.empty((6, g))  # chi_b, chi, gamma rows (k each): one cos, one sin
-        self._cos = np.empty((6, g))
-        self._sin = np.empty((6, g))
-        self._tmp = np.empty((2, g))
-        self._tan = np.empty((2, 3, g))
-        self._dep = np.empty((2, 3, g))
-        self._panel = np.empty((2, 3, p))
-        self._pos = np.zeros((2, 3, p + 1))  # at the panel ends (and 0)
+        self.lag_factor = path_lag_s * -np.expm1(-tau / path_lag_s)
+        self.basis = np.stack([np.ones_like(tau), tau, self.lag_factor,
+                               self._trend_factor(TREND_S)])
+        g = tau.size
+        # scratch (up to 2 turns): chi and gamma rows, their cos and sin, the tangents
+        self._ang = np.empty((4, g))
+        self._cs = np.empty((2, 4, g))
+        self._tan = np.empty((3, 2, g))
 
-    def _trend_factor(self, trend_s: float) -> np.ndarray:
-        t = self.tau_s
-        return trend_s * (t - trend_s * -np.expm1(-t / trend_s))
+    def _trend_factor(self, trend_s: float, a: int = 0, b: int | None = None) -> np.ndarray:
+        t = self.tau_s[a:b]
+        e = np.expm1(t / -trend_s)
+        e *= trend_s
+        e += t
+        e *= trend_s
+        return e
 
-    def trend_factor(self, trend_s: float) -> np.ndarray:
-        """The integral over [0, tau] of T_r (1 - e^(-t/T_r)) dt:
+    def trend_factor(self, trend_s: float, a: int = 0, b: int | None = None) -> np.ndarray:
+        """Grid columns [a, b) of the integral over [0, tau] of T_r (1 - e^(-t/T_r)) dt:
         T_r (tau - T_r (1 - e^(-tau/T_r)))."""
-        return self._trend if trend_s == TREND_S else self._trend_factor(trend_s)
+        if trend_s == TREND_S:
+            return self.basis[3, a:b]
+        return self._trend_factor(trend_s, a, b)
 
 
 def settling_turn(grid: HorizonGrid, vel_ned_mps, track_rate_path: float,
@@ -211,127 +242,100 @@ def settling_turn(grid: HorizonGrid, vel_ned_mps, track_rate_path: float,
     Heading chi(tau) = chi0 + chi'_b tau + (chi'_p - chi'_b) T (1 - e^(-tau/T))
     + psi'' T_r (tau - T_r (1 - e^(-tau/T_r))), flight-path angle
     gamma(tau) = gamma0 + gamma'_p T (1 - e^(-tau/T)), T the grid's path lag and T_r
-    ``trend_s``; constant speed |V|. Positions: the vertical-axis helix at chi'_b
-    (closed form, ``vertical_axis_helix``) plus the integral over the grid of the
-    tangent's departure from it, so a steady turn (chi'_p = chi'_b, gamma'_p = psi'' = 0)
-    is exact to rounding at any horizon.
+    ``trend_s``; constant speed |V|. Positions: |V| times the integral of the tangent
+    over the grid; a steady turn (chi'_p = chi'_b, gamma'_p = psi'' = 0) is the closed
+    form ``vertical_axis_helix``, exact to rounding at any horizon.
     """
-    return settling_turns(grid, vel_ned_mps, ((track_rate_path, path_angle_rate,
-                                               track_rate_body, track_accel, trend_s),))[0]
+    return settling_path(grid, vel_ned_mps, ((track_rate_path, path_angle_rate,
+                                              track_rate_body, track_accel, trend_s),), (1.0,))
 
 
-def settling_turns(grid: HorizonGrid, vel_ned_mps, turns) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``settling_turn`` for one or two parameter sets ``turns`` of (track_rate_path,
-    path_angle_rate, track_rate_body, track_accel, trend_s), in one pass over the grid:
-    the same numbers, half the per-call overhead for the pipeline's steady + transient
-    pair."""
-    state = _TurnState.start(grid, vel_ned_mps, turns)
-    if state.results is not None:
-        return state.results
-    state.columns(0, grid.tau_s.size)
-    state.integrate(0, grid.panel_sixth.size)
-    return state.rows(0, grid.index.size)
+def settling_path(grid: HorizonGrid, vel_ned_mps, turns, weights
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The blend, with ``weights`` (summing to 1), of one or two ``settling_turn``s given
+    as parameter sets ``turns`` of (track_rate_path, path_angle_rate, track_rate_body,
+    track_accel, trend_s): displacements (H, 3) and the blended tangents (H, 3), in one
+    pass over the grid (the integral is linear: the tangents are blended first)."""
+    path = _SettlingPath(grid, vel_ned_mps, turns, weights)
+    if path.result is not None:
+        return path.result
+    path.columns(0, grid.tau_s.size)
+    return path.rows(0, grid.index.size, grid.tau_s.size)
 
 
-class _TurnState:
-    """One ``settling_turns`` evaluation in column ranges (so ``SplitTurns`` can stop and
-    resume it): the parameters, the closed-form bases, and the grid's scratch."""
+class _SettlingPath:
+    """One ``settling_path`` in column ranges, so ``SplitTurns`` can stop and resume it:
+    the angle coefficients on the grid's basis and the blend weights; ``result`` is set
+    where no integral is needed (zero speed, no turn departing from its helix)."""
 
-    __slots__ = ("bases", "cg0", "chi0", "gam0", "grid", "k", "results", "sg0", "speed",
-                 "turns")
+    __slots__ = ("coef", "grid", "k", "result", "speed", "trends", "wk")
 
-    @classmethod
-    def start(cls, grid: HorizonGrid, vel_ned_mps, turns) -> _TurnState:
-        """The state to integrate, or (``results`` set) the answer where no integral is
-        needed: zero speed, or a turn with no departure from its helix."""
+    def __init__(self, grid: HorizonGrid, vel_ned_mps, turns, weights) -> None:
         k = len(turns)
-        if not 1 <= k <= 2:
-            raise ValueError(f"turns: expected 1 or 2 parameter sets, got {k}")
-        s = cls()
-        s.grid, s.k, s.turns, s.results = grid, k, turns, None
+        if not 1 <= k <= 2 or len(weights) != k:
+            raise ValueError(f"turns, weights: expected 1 or 2 parameter sets and as many "
+                             f"weights, got {k} and {len(weights)}")
+        self.grid, self.k, self.result = grid, k, None
         vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
         vh = math.hypot(vn, ve)
         speed = math.sqrt(vh * vh + vd * vd)
-        moved = [tp - tb != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0)
-                 for tp, gp, tb, ta, ts in turns]
-        if k > 1 and speed != 0.0 and not all(moved):
-            s.results = [settling_turns(grid, vel_ned_mps, (t,))[0] for t in turns]
-            return s
-        s.bases = [vertical_axis_helix(vel_ned_mps, t[2], grid.horizons_s) for t in turns]
-        idx = grid.index
+        h = grid.horizons_s
         if speed == 0.0:
-            s.results = [(base, np.zeros((idx.size, 3))) for base in s.bases]
-            return s
-        s.chi0, s.gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
-        s.cg0, s.sg0, s.speed = vh / speed, vd / speed, speed
-        if not moved[0]:  # (then k == 1): the helix and its tangent
-            chi_h = grid.tau_s[idx] * turns[0][2]
-            chi_h += s.chi0
-            out_t = np.empty((idx.size, 3))
-            out_t[:, 0] = np.cos(chi_h) * s.cg0
-            out_t[:, 1] = np.sin(chi_h) * s.cg0
-            out_t[:, 2] = s.sg0
-            s.results = [(s.bases[0], out_t)]
-        return s
+            self.result = (np.zeros((h.size, 3)), np.zeros((h.size, 3)))
+            return
+        chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
+        if not any(tp - tb != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0)
+                   for tp, gp, tb, ta, ts in turns):  # helices: the closed form
+            rates = [t[2] for t in turns]
+            bases = vertical_axis_helices(vel_ned_mps, rates, h)
+            chi = np.multiply.outer(rates, h)
+            chi += chi0
+            tan = np.empty((k, h.size, 3))
+            np.multiply(np.cos(chi), vh / speed, out=tan[..., 0])
+            np.multiply(np.sin(chi), vh / speed, out=tan[..., 1])
+            tan[..., 2] = vd / speed
+            if k == 1:
+                self.result = (bases[0], tan[0])
+            else:
+                w0, w1 = weights
+                self.result = (w0 * bases[0] + w1 * bases[1], w0 * tan[0] + w1 * tan[1])
+            return
+        self.coef = np.array(
+            [(chi0, tb, tp - tb, ta if ts == TREND_S else 0.0) for tp, _, tb, ta, ts in turns]
+            + [(gam0, 0.0, gp, 0.0) for _, gp, _, _, _ in turns])
+        self.trends = [(i, ta, ts) for i, (_, _, _, ta, ts) in enumerate(turns)
+                       if ta != 0.0 and ts > 0.0 and ts != TREND_S]
+        self.wk = np.array(weights, dtype=np.float64)
+        self.speed = speed
 
     def columns(self, a: int, b: int) -> None:
-        """Grid columns [a, b) of the angles, tangents and departures from the helix
-        (element-wise: any split gives the same numbers)."""
-        grid, k, turns = self.grid, self.k, self.turns
-        ang = grid._ang[:3 * k, a:b]
-        chi_b, chi, gam = ang[:k], ang[k:2 * k], ang[2 * k:]
-        tau, lag = grid.tau_s[a:b], grid.lag_factor[a:b]
-        tmp = grid._tmp[:k, a:b]
-        np.multiply(tau, np.array([t[2] for t in turns])[:, None], out=chi_b)
-        chi_b += self.chi0
-        np.multiply(lag, np.array([tp - tb for tp, _, tb, _, _ in turns])[:, None], out=tmp)
-        np.add(chi_b, tmp, out=chi)
-        for i, (_, _, _, track_accel, trend_s) in enumerate(turns):
-            if track_accel != 0.0 and trend_s > 0.0:
-                np.multiply(grid.trend_factor(trend_s)[a:b], track_accel, out=tmp[i])
-                chi[i] += tmp[i]
-        np.multiply(lag, np.array([t[1] for t in turns])[:, None], out=gam)
-        gam += self.gam0
-        cos, sin = grid._cos[:3 * k, a:b], grid._sin[:3 * k, a:b]
-        np.cos(ang, out=cos)
-        np.sin(ang, out=sin)
-        dep, tan = grid._dep[:k, :, a:b], grid._tan[:k, :, a:b]
-        np.multiply(cos[:k], -self.cg0, out=dep[:, 0])
-        np.multiply(sin[:k], -self.cg0, out=dep[:, 1])
-        dep[:, 2] = -self.sg0
-        cos_gam = cos[2 * k:]
-        np.multiply(cos[k:2 * k], cos_gam, out=tan[:, 0])
-        np.multiply(sin[k:2 * k], cos_gam, out=tan[:, 1])
-        np.negative(sin[2 * k:], out=tan[:, 2])
-        dep += tan
-
-    def integrate(self, p0: int, p1: int) -> None:
-        """Positions per unit speed at the ends of Simpson panels [p0, p1), continuing the
-        running sum from the end of panel p0 - 1 (``columns`` must have filled grid
-        points [2 p0, 2 p1 + 1))."""
+        """Grid columns [a, b) of the angles and unit tangents (column by column: any
+        split gives the same numbers)."""
         grid, k = self.grid, self.k
-        dep, pos = grid._dep[:k], grid._pos[:k]
-        pan = grid._panel[:k, :, p0:p1]
-        np.multiply(dep[..., 2 * p0 + 1:2 * p1 + 1:2], 4.0, out=pan)  # midpoints
-        pan += dep[..., 2 * p0:2 * p1:2]
-        pan += dep[..., 2 * p0 + 2:2 * p1 + 2:2]
-        pan *= grid.panel_sixth[p0:p1]
-        if p0:
-            pan[..., 0] += pos[..., p0]
-        np.cumsum(pan, axis=-1, out=pos[..., p0 + 1:p1 + 1])
+        ang = grid._ang[:2 * k, a:b]  # chi rows, then gamma rows
+        np.matmul(self.coef, grid.basis[:, a:b], out=ang)
+        for i, ta, ts in self.trends:
+            tf = grid._trend_factor(ts, a, b)  # (a new array)
+            tf *= ta
+            ang[i] += tf
+        cs = grid._cs[:, :2 * k, a:b]
+        np.cos(ang, out=cs[0])
+        np.sin(ang, out=cs[1])
+        tan = grid._tan[:, :k, a:b]
+        np.multiply(cs[:, :k], cs[0, k:], out=tan[:2])  # (cos chi, sin chi) cos gamma
+        np.negative(cs[1, k:], out=tan[2])
 
-    def rows(self, r0: int, r1: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Horizons [r0, r1) of each turn: (displacements, unit tangents)."""
+    def rows(self, r0: int, r1: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
+        """Horizons [r0, r1) of the blend: displacements and tangents, from grid columns
+        [0, cols) (``columns`` must have filled them; the horizons must end by then)."""
+        if self.result is not None:
+            d, t = self.result
+            return d[r0:r1], t[r0:r1]
         grid = self.grid
-        if self.results is not None:
-            return [(d[r0:r1], t[r0:r1]) for d, t in self.results]
-        idx = grid.index[r0:r1]
-        ph = grid._pos[:self.k][..., idx // 2]
-        ph *= self.speed
-        out = []
-        for i, base in enumerate(self.bases):
-            out.append((base[r0:r1] + ph[i].T, grid._tan[i][:, idx].T.copy()))
-        return out
+        tan = self.wk @ grid._tan[:, :self.k, :cols]  # (3, cols), blended
+        disp = grid.weights[r0:r1, :cols] @ tan.T
+        disp *= self.speed
+        return disp, tan.T[grid.index[r0:r1]]
 
 
 def vertical_axis_weight(t, b, k1_per_m: float, k2_per_m: float,
@@ -465,23 +469,22 @@ class GyroIntrinsics:
         ``heading_rate_radps`` and its trend psi'' over ``TREND_S`` (shorter when the bank
         rate decays: the roll stops in |phi'/phi''|, the trend is carried half of that).
         """
-        turns, w = self.far_turns(vel_ned_mps, speed_mps, roll, pitch, a_avg_ned_mps2,
-                                  w_avg_body_radps, a_ned_mps2, omega_body_radps,
-                                  domega_body_radps2, heading_rate_radps, steady_weight)
-        return blend_turns(settling_turns(self.grid, vel_ned_mps, turns), w)
+        turns, weights = self.far_turns(vel_ned_mps, speed_mps, roll, pitch, a_avg_ned_mps2,
+                                        w_avg_body_radps, a_ned_mps2, omega_body_radps,
+                                        domega_body_radps2, heading_rate_radps, steady_weight)
+        return settling_path(self.grid, vel_ned_mps, turns, weights)
 
     def far_turns(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
                   a_avg_ned_mps2, w_avg_body_radps, a_ned_mps2, omega_body_radps,
                   domega_body_radps2, heading_rate_radps: float, steady_weight: float
-                  ) -> tuple[tuple, float | None]:
-        """The ``settling_turns`` parameter sets of ``far_path`` and the steady weight
-        to blend them with (None: a single set, no blend)."""
+                  ) -> tuple[tuple, tuple[float, ...]]:
+        """The ``settling_path`` parameter sets of ``far_path`` and their weights."""
         if steady_weight > 0.0:
             cp, gp, cb = self.steady_rates(vel_ned_mps, speed_mps, roll, pitch,
                                            a_avg_ned_mps2, w_avg_body_radps)
             steady = (cp, gp, cb, 0.0, TREND_S)
             if steady_weight >= 1.0:
-                return (steady,), None
+                return (steady,), (1.0,)
         cpi, gpi = path_rates(vel_ned_mps, a_ned_mps2)
         psi_dd, phi_d, phi_dd = heading_rate_trend(roll, pitch, omega_body_radps,
                                                    domega_body_radps2)
@@ -491,50 +494,38 @@ class GyroIntrinsics:
             trend_s = min(trend_s, max(0.5 * abs(phi_d / phi_dd), 1e-3))
         transient = (cpi, gpi, heading_rate_radps, psi_dd, trend_s)
         if steady_weight <= 0.0:
-            return (transient,), None
-        return (steady, transient), steady_weight
-
-
-def blend_turns(results: list[tuple[np.ndarray, np.ndarray]], w: float | None
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """``far_path``'s blend of the steady and transient results, weight ``w`` steady
-    (None: the single result as it is)."""
-    if w is None:
-        return results[0]
-    (d_s, t_s), (d_t, t_t) = results
-    return w * d_s + (1.0 - w) * d_t, w * t_s + (1.0 - w) * t_t
+            return (transient,), (1.0,)
+        return (steady, transient), (steady_weight, 1.0 - steady_weight)
 
 
 class SplitTurns:
-    """``settling_turns`` in two parts, the same numbers to the bit: ``near()`` integrates
-    the panels up to the last of the first ``n_near`` horizons and gives their rows,
-    ``far()`` continues the running sum to the end of the grid and gives the rest. So the
-    output horizons can be sent before the long ground-proximity grid is integrated.
-    The grid's scratch is shared: ``far()`` belongs to the latest ``near()`` only."""
+    """``settling_path`` in two parts, the same numbers to the bit: ``near()`` fills the
+    grid up to the last of the first ``n_near`` horizons and gives their rows, ``far()``
+    fills the rest of the grid and gives the other rows. So the output horizons can be
+    sent before the long ground-proximity grid is computed. The grid's scratch is
+    shared: ``far()`` belongs to the latest ``near()`` only."""
 
     def __init__(self, grid: HorizonGrid, n_near: int) -> None:
         if not 1 <= n_near <= grid.index.size:
             raise ValueError(f"n_near: expected 1 .. {grid.index.size}, got {n_near!r}")
         self.grid = grid
         self.n_near = int(n_near)
-        self.panels = int(grid.index[:n_near].max()) // 2  # panels the near part needs
-        self._state: _TurnState | None = None
+        self.cut = int(grid.index[:n_near].max()) + 1  # grid columns the near part needs
+        self._path: _SettlingPath | None = None
 
-    def near(self, vel_ned_mps, turns) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Rows [0, n_near) of each ``settling_turns`` result (displacements, tangents)."""
-        s = self._state = _TurnState.start(self.grid, vel_ned_mps, turns)
-        if s.results is None:
-            s.columns(0, 2 * self.panels + 1)
-            s.integrate(0, self.panels)
-        return s.rows(0, self.n_near)
+    def near(self, vel_ned_mps, turns, weights) -> tuple[np.ndarray, np.ndarray]:
+        """Rows [0, n_near) of ``settling_path`` (displacements, tangents)."""
+        p = self._path = _SettlingPath(self.grid, vel_ned_mps, turns, weights)
+        if p.result is None:
+            p.columns(0, self.cut)
+        return p.rows(0, self.n_near, self.cut)
 
-    def far(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Rows [n_near, H) of the results of the last ``near()``."""
-        s, self._state = self._state, None
-        if s is None:
+    def far(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows [n_near, H) of the last ``near()``'s path."""
+        p, self._path = self._path, None
+        if p is None:
             raise ValueError("far: no near() to continue")
-        grid = self.grid
-        if s.results is None and self.panels < grid.panel_sixth.size:
-            s.columns(2 * self.panels + 1, grid.tau_s.size)
-            s.integrate(self.panels, grid.panel_sixth.size)
-        return s.rows(self.n_near, grid.index.size)
+        g = self.grid.tau_s.size
+        if p.result is None and self.cut < g:
+            p.columns(self.cut, g)
+        return p.rows(self.n_near, self.grid.index.size, g)
