@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -163,6 +164,10 @@ def test_live_udp_outputs_match_truth_and_replay_with_sd_notify(tmp_path: Path) 
     assert len(d.notified(b"WATCHDOG=1")) >= 4
     status = [x for x in d.notified(b"STATUS=")]
     assert any(b"imu" in x and b"Hz" in x for x in status)
+    # and the service's own receive -> trajectory sent latency once it predicts
+    lat = [re.search(rb"latency p50 ([0-9.]+) ms, p99 ([0-9.]+) ms", x) for x in status]
+    lat = [(float(m[1]), float(m[2])) for m in lat if m]
+    assert lat and all(0 < p50 <= p99 < 1000 for p50, p99 in lat)
     assert d.datagrams[-1][1] == b"STOPPING=1"
 
 

@@ -14,6 +14,7 @@ a log line and the old one kept). Exit status: 0 stopped, 1 link or runtime fail
 from __future__ import annotations
 
 import argparse
+import collections
 import gc
 import logging
 import select
@@ -31,6 +32,10 @@ log = logging.getLogger("companion")
 MAX_SELECT_S = 0.1  # upper bound of a loop pass without input: SIGTERM to exit well < 1 s
 STATUS_NOTIFY_S = 2.0
 REQUEST_EVERY_S = 5.0
+GC_YOUNG_OBJECTS = 700  # collect once this many container objects were allocated (Python's
+# own default threshold), but only after an output is finished, never before it is sent
+LATENCY_WINDOW = 1000  # receive -> trajectory sent latencies kept for the status (~50 s)
+MSG_TRAJECTORY = 332  # TRAJECTORY_REPRESENTATION_WAYPOINTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -101,6 +106,11 @@ class Daemon:
         self._stop = False
         self._reload = False
         self._errors = 0
+        self._rx_ns = 0  # when the datagram being handled was read
+        self._latency_ns: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
+        self._gc_runs = 0
+        self._collected_at = 0  # engine.predictions at the last collection
+        self._collected_s = 0.0
         self._requested = 0
         self._origin_requests = 0
         self._wake_r, self._wake_w = socket.socketpair()
@@ -109,6 +119,33 @@ class Daemon:
 
     def _send_now(self, pkt: bytes) -> None:
         self.link.write(pkt)
+        if len(pkt) > 9 and pkt[0] == 0xFD and pkt[7] | pkt[8] << 8 | pkt[9] << 16 == \
+                MSG_TRAJECTORY:
+            self._latency_ns.append(time.perf_counter_ns() - self._rx_ns)
+
+    def latency_ms(self) -> tuple[float, float] | None:
+        """(p50, p99) of the recent receive -> trajectory sent latencies, ms: the time
+        from reading the HIGHRES_IMU datagram of an output tick to sending its
+        trajectory."""
+        if not self._latency_ns:
+            return None
+        xs = sorted(self._latency_ns)
+        return xs[len(xs) // 2] * 1e-6, xs[min(len(xs) - 1, int(0.99 * len(xs)))] * 1e-6
+
+    def _collect_garbage(self, now: float) -> None:
+        """Python's collector, run here instead of at an allocation that may fall between
+        an IMU datagram and its trajectory: after an output is finished (the next is
+        1/output_rate_hz away), or after a second without one, once enough objects were
+        allocated; every 10th run also the middle generation, every 100th the oldest, as
+        the automatic collector does."""
+        e = self.engine
+        if gc.get_count()[0] < GC_YOUNG_OBJECTS or (
+                e.predictions == self._collected_at and now - self._collected_s < 1.0):
+            return
+        self._collected_at = e.predictions
+        self._collected_s = now
+        self._gc_runs += 1
+        gc.collect(2 if self._gc_runs % 100 == 0 else 1 if self._gc_runs % 10 == 0 else 0)
 
     # --- signals ------------------------------------------------------------------
 
@@ -195,6 +232,9 @@ class Daemon:
                      f"unsigned {k.unsigned_rejected}")
         if self.link.reconnects:
             text += f", reconnects {self.link.reconnects}"
+        lat = self.latency_ms()
+        if lat is not None:
+            text += f"; latency p50 {lat[0]:.2f} ms, p99 {lat[1]:.2f} ms"
         pl = self.predlog
         if pl is not None and getattr(pl, "error", None):
             text += f"; prediction log FAILING ({pl.error}), {pl.lines_dropped} lines dropped"
@@ -246,6 +286,7 @@ class Daemon:
                 self._reload = False
                 self.reload()
             now = time.monotonic()
+            self._collect_garbage(now)
             now_us = time.monotonic_ns() // 1000
             self.engine.poll(now_us)
             if self.engine.out:  # a degraded-state STATUSTEXT
@@ -336,6 +377,7 @@ class Daemon:
             data = link.read(time.monotonic())  # a lost link goes down here, logged
             if not data:
                 return
+            self._rx_ns = time.perf_counter_ns()
             rx_us = time.monotonic_ns() // 1000
             engine = self.engine
             for frame in feed(data):
@@ -394,6 +436,7 @@ def main(args: argparse.Namespace) -> int:
     daemon.install_signals()
     gc.collect()
     gc.freeze()  # the start-up objects never need collecting: shorter GC pauses
+    gc.disable()  # collections run between outputs (Daemon._collect_garbage)
     try:
         return daemon.run()
     except Exception:
