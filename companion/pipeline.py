@@ -529,12 +529,9 @@ class Pipeline:
             return self._empty(Status.NO_STATE, t0_us, t_us)
         (roll, pitch, yaw), pos0, vel = state
         pos0, vel = pos0.copy(), vel.copy()  # (views of the interpolation scratch)
-        acc_est, gyr_est = est
-        af = acc_est[:, 0].tolist()
-        afd = acc_est[:, 1].tolist()
-        w = gyr_est[:, 0].tolist()
-        dw = gyr_est[:, 1].tolist()
-        d2w = gyr_est[:, 2].tolist()
+        acc_est, gyr_est = est  # (channel, derivative order)
+        af, afd = acc_est.T.tolist()[:2]
+        w, dw, d2w = gyr_est.T.tolist()[:3]
         R = R_ned_from_body_floats(roll, pitch, yaw)
         gb = (G_MPS2 * R[6], G_MPS2 * R[7], G_MPS2 * R[8])
         a_b, j_b, A_b = cg_kinematics_floats(af, afd, w, dw, d2w, gb, self._ra)
