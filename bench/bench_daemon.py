@@ -67,29 +67,32 @@ def ours_decode_s(data: bytes) -> float:
 
 
 class _TimedPipeline:
-    """The real pipeline with the time spent inside its calls added up."""
+    """The real pipeline with the time spent inside its calls added up (each call costs
+    two perf_counter reads here, which count as shell time)."""
 
     def __init__(self, config) -> None:
         from companion.service.engine import make_pipeline
 
         self._p = make_pipeline(config)
+        self._imu, self._att, self._pos = (self._p.push_imu, self._p.push_attitude,
+                                           self._p.push_position)
         self.seconds = 0.0
 
-    def _timed(self, fn, *a):
-        t = time.perf_counter()
-        try:
-            return fn(*a)
-        finally:
-            self.seconds += time.perf_counter() - t
-
     def push_imu(self, s):
-        return self._timed(self._p.push_imu, s)
+        t = time.perf_counter()
+        r = self._imu(s)
+        self.seconds += time.perf_counter() - t
+        return r
 
     def push_attitude(self, s):
-        return self._timed(self._p.push_attitude, s)
+        t = time.perf_counter()
+        self._att(s)
+        self.seconds += time.perf_counter() - t
 
     def push_position(self, s):
-        return self._timed(self._p.push_position, s)
+        t = time.perf_counter()
+        self._pos(s)
+        self.seconds += time.perf_counter() - t
 
     def reset(self):
         return self._p.reset()

@@ -12,6 +12,7 @@ import pytest
 from test_link_synth import read_tlog_messages, write_turn_tlog
 
 from companion.link.decode import (
+    DecodeLimits,
     Decoder,
     FrameCounters,
     RawAttitude,
@@ -20,6 +21,7 @@ from companion.link.decode import (
     RawPosition,
     StreamFramer,
     _euler_from_quaternion,
+    _frame_at,
     crc16_mcrf4xx,
     iter_tlog,
 )
@@ -209,3 +211,67 @@ def test_tlog_walk_matches_pymavlink_and_resyncs_after_damage(tmp_path: Path) ->
     walked = list(iter_tlog(bytes(damaged), counters))
     assert len(ref) - 3 <= len(walked) < len(ref)
     assert walked[0][0] == first_stamp
+
+
+def _general_walk(data: bytes, counters: FrameCounters) -> list:
+    """The tlog walk through ``_frame_at`` alone (what iter_tlog's inline path shortcuts)."""
+    out, n, i = [], len(data), 0
+    while i + 9 <= n:
+        if data[i + 8] in (0xFD, 0xFE):
+            used, frame = _frame_at(data, i + 8, n, counters, check_all=False)
+            if used > 0:
+                if frame is not None:
+                    out.append((struct.unpack_from(">Q", data, i)[0], frame))
+                i += 8 + used
+                continue
+            if used == 0:
+                counters.skipped_bytes += n - i
+                break
+        counters.skipped_bytes += 1
+        i += 1
+    return out
+
+
+def test_tlog_fast_walk_gives_the_frames_and_counters_of_the_general_walk(
+        tmp_path: Path) -> None:
+    from companion.link.encode import Encoder
+    from companion.link.signing import KEY_BYTES
+
+    path = tmp_path / "turn.tlog"
+    write_turn_tlog(path, duration_s=0.5)
+    records = bytearray(path.read_bytes())
+    stamp = struct.pack(">Q", 1_767_225_600_000_000)
+    signed = Encoder(1, signing_key=bytes(range(KEY_BYTES)), signing_timestamp=1)
+    unknown = bytearray(_pack(_imu()))
+    unknown[7:10] = b"\xfe\xff\x00"  # a message id the dialect does not know
+    for extra in (signed.heartbeat(4), signed.statustext(6, "hi"), bytes(unknown),
+                  _imu().pack(mavlink.MAVLink(None, 1, 1), force_mavlink1=True)):
+        records += stamp + extra
+    rng = np.random.default_rng(8)
+    for trial in range(40):
+        data = bytearray(records)
+        for _ in range(int(rng.integers(0, 6))):  # flipped bytes, cut or inserted runs
+            k = int(rng.integers(0, len(data)))
+            what = trial % 3
+            if what == 0:
+                data[k] ^= int(rng.integers(1, 256))
+            elif what == 1:
+                del data[k:k + int(rng.integers(1, 40))]
+            else:
+                data[k:k] = rng.integers(0, 256, int(rng.integers(1, 40)), dtype=np.uint8).tobytes()
+        data = bytes(data[:len(data) - int(rng.integers(0, 30))])  # maybe cut short
+        fast, general = FrameCounters(), FrameCounters()
+        assert list(iter_tlog(data, fast)) == _general_walk(data, general), trial
+        assert fast.as_dict() == general.as_dict(), trial
+    assert general.signed > 0 and general.unchecked > 0
+
+
+@pytest.mark.parametrize("inst", [0, 3])
+def test_imu_fields_are_pymavlinks_values(inst: int) -> None:
+    # inst 0 and zero magnetometer/pressure fields: MAVLink 2 trims the payload's tail
+    msg = _imu(t=61_000_123, acc=(1.5, -2.25, -9.75), gyr=(0.125, -0.5, 3.0), inst=inst)
+    (frame,) = StreamFramer().feed(_pack(msg))
+    ref = mavlink.MAVLink(None).decode(bytearray(_pack(msg)))
+    f = Decoder(1, 1, DecodeLimits(imu_instance=inst)).imu_fields(frame)
+    assert f == (ref.time_usec, ref.xacc, ref.yacc, ref.zacc, ref.xgyro, ref.ygyro, ref.zgyro,
+                 ref.fields_updated, ref.id)

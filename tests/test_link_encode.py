@@ -97,3 +97,26 @@ def test_link_package_selects_mavlink2() -> None:
     assert os.environ["MAVLINK20"] == "1"
     assert mavlink.WIRE_PROTOCOL_VERSION == "2.0"
     assert Encoder(1).heartbeat(STATE_ACTIVE)[0] == 0xFD
+
+
+def _with_values(pred: Prediction, rng: np.random.Generator) -> Prediction:
+    from dataclasses import replace
+
+    n = pred.pred_ned_m.shape[0]
+    pos = rng.normal(0.0, 1e3, (n, 3))
+    vel = rng.normal(0.0, 1e2, (n, 3))
+    if n:
+        pos[0, 2] = np.nan  # the core never sends this, but the packet must not change it
+        vel[-1, 0] = 0.0
+    return replace(pred, pred_ned_m=pos, pred_vel_ned_mps=vel, t0_us=int(rng.integers(1, 2**40)))
+
+
+def test_trajectory_packet_is_byte_for_byte_what_pymavlink_packs() -> None:
+    rng = np.random.default_rng(3)
+    for sysid, compid in ((1, 191), (255, 1)):
+        enc = Encoder(sysid, compid)
+        for n in (0, 1, 3, 5, 7):
+            for status in (Status.OK, Status.SETTLING):
+                p = _with_values(_prediction(status, n=n), rng)
+                expected = enc._trajectory_message(p).pack(enc._mav)
+                assert enc.trajectory(p) == expected, (sysid, n, status)

@@ -122,3 +122,18 @@ def test_boot_ms_is_mapped_onto_unix_imu_stamps_by_the_least_delay() -> None:
             rx_att = t_true + 3000 + int(rng.integers(0, 2000))
             m.observe_boot(t_true // 1000, rx_us=rx_att)
     assert abs(m.to_imu_us(70_000) - (boot_at_unix_us + 70_000_000)) < 200
+
+
+def test_observe_boot_to_imu_us_is_observe_then_map() -> None:
+    rng = np.random.default_rng(4)
+    for imu_base_us in (0, 1_767_225_600_000_000):  # boot-time and UNIX IMU stamps
+        one, two = BootClockMap(window_s=1.0), BootClockMap(window_s=1.0)
+        for k in range(600):
+            t = 60_000_000 + 5000 * k
+            rx = t + int(rng.integers(2000, 6000))
+            for m in (one, two):
+                m.observe_imu(imu_base_us + t, unix=imu_base_us > 0, rx_us=rx)
+            if k % 4 == 0:
+                rx_att = t + int(rng.integers(2000, 6000))
+                one.observe_boot(t // 1000, rx_us=rx_att)
+                assert two.observe_boot_to_imu_us(t // 1000, rx_att) == one.to_imu_us(t // 1000)

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from test_link_encode import _prediction
 
 from companion.samples import Alert, Status
@@ -91,3 +92,48 @@ def test_append_by_default_truncate_for_replay(tmp_path: Path) -> None:
     with PredictionLog(path, append=False) as log:
         log.write(_prediction())
     assert len(path.read_text().splitlines()) == 1
+
+
+def _awkward_prediction():
+    from dataclasses import replace
+
+    rng = np.random.default_rng(12)
+    pred = rng.normal(0.0, 1e3, (3, 3)) * np.logspace(-300, 300, 9).reshape(3, 3)
+    pred[0] = [np.nan, np.inf, -np.inf]
+    pred[1, 0] = -0.0
+    return replace(_prediction(n=3), pred_ned_m=pred,
+                   pred_body_m=np.array([[1.5, np.nan, 3.25]] * 3, dtype=np.float32),
+                   helix_pred_ned_m=np.asfortranarray(pred), kw=float("nan"),
+                   k1_per_m=np.float64(2e-3), k2_per_m=np.float32(1e-7),
+                   gpws={"time_to_breach_s": float("inf"), "level": np.int64(1)})
+
+
+def test_lists_give_orjson_the_text_of_its_numpy_path() -> None:
+    orjson = pytest.importorskip("orjson")
+    rng = np.random.default_rng(13)
+    a = rng.normal(0.0, 1.0, (50, 3)) * 10.0 ** rng.integers(-320, 308, (50, 3))
+    a[::7] = np.nan
+    a[3] = [np.inf, -np.inf, -0.0]
+    assert orjson.dumps(a.tolist()) == orjson.dumps(a, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def test_plain_json_fallback_writes_the_values_orjson_writes(tmp_path: Path) -> None:
+    import pickle
+    import subprocess
+    import sys
+
+    pytest.importorskip("orjson")
+    blob = tmp_path / "pred.pickle"
+    blob.write_bytes(pickle.dumps(_awkward_prediction()))
+    code = ("import pickle, sys; sys.modules['orjson'] = None\n"
+            "from companion.service import predlog\n"
+            "assert not predlog._NAN_AS_NULL\n"
+            f"p = pickle.loads(open({str(blob)!r}, 'rb').read())\n"
+            "sys.stdout.buffer.write(predlog.prediction_line(p, log_cones=True))\n")
+    plain = subprocess.run([sys.executable, "-c", code], capture_output=True, check=True).stdout
+    fast = prediction_line(_awkward_prediction(), log_cones=True)
+    assert plain.endswith(b"\n") and plain.count(b"\n") == 1
+    assert json.loads(plain) == json.loads(fast)
+    rec = json.loads(plain)
+    assert rec["pred_ned_m"][0] == [None, None, None] and rec["kw"] is None
+    assert rec["gpws"] == {"time_to_breach_s": None, "level": 1}

@@ -16,9 +16,9 @@ from __future__ import annotations
 import math
 import struct
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from companion.link.mav import mavlink
 
@@ -61,6 +61,8 @@ def _crc_with_extra(buf: bytes, start: int, end: int, extra: int) -> int:
     return crc16_mcrf4xx(_BYTE[extra], crc16_mcrf4xx(buf[start:end]))
 
 
+_crc16 = _fast_crc if _fast_crc is not None else crc16_mcrf4xx  # (data, crc) -> crc
+
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 MSG_HIGHRES_IMU = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
 MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
@@ -79,10 +81,19 @@ _LAYOUT: dict[int, tuple[struct.Struct, int]] = {
 WANTED: frozenset[int] = frozenset(_LAYOUT)
 
 HIGHRES_IMU_ACC_GYRO_BITS = 0x3F  # HIGHRES_IMU_UPDATED_{X,Y,Z}ACC | {X,Y,Z}GYRO
+# The HIGHRES_IMU fields the decoder reads, in wire order: time_usec, x/y/zacc, x/y/zgyro,
+# (magnetometer, pressures, temperature: skipped), fields_updated, id.
+_IMU_READ = struct.Struct("<Q6f28xHB")
+assert _IMU_READ.size == _LAYOUT[MSG_HIGHRES_IMU][1] and mavlink.mavlink_map[
+    MSG_HIGHRES_IMU].ordered_fieldnames[-2:] == ["fields_updated", "id"]
 
 
-def _wire_index(msgid: int, name: str) -> int:
-    return mavlink.mavlink_map[msgid].ordered_fieldnames.index(name)
+def _fit(payload: bytes, size: int) -> bytes:
+    """A payload of exactly ``size`` bytes: MAVLink 2 trims trailing zero bytes."""
+    n = len(payload)
+    if n < size:
+        return payload + bytes(size - n)
+    return payload[:size] if n > size else payload
 
 
 class FrameCounters:
@@ -106,6 +117,11 @@ class Frame(NamedTuple):
     sysid: int
     compid: int
     payload: bytes
+
+
+_new_frame = tuple.__new__  # Frame(...) without NamedTuple's Python-level __new__
+_RECORD = struct.Struct(">QBBBBBBB")  # tlog stamp; MAVLink 2 magic, len, flags x2, seq,
+# sysid, compid
 
 
 def _frame_at(buf: bytes, i: int, n: int, counters: FrameCounters,
@@ -230,18 +246,41 @@ def iter_tlog(data: bytes, counters: FrameCounters | None = None
     """(stamp UNIX µs, frame) for every valid frame of a tlog held in memory.
 
     A record whose packet fails its CRC or is cut short is skipped; the walk resyncs on
-    the next position where a stamp is followed by a magic byte."""
+    the next position where a stamp is followed by a magic byte. A whole MAVLink 2 frame
+    of a known message is read inline (what ``_frame_at`` does, without the call);
+    anything else goes through ``_frame_at``."""
     counters = counters if counters is not None else FrameCounters()
     n = len(data)
     i = 0
-    unpack_stamp = struct.Struct(">Q").unpack_from
+    unpack_record = _RECORD.unpack_from
+    crc_extra = CRC_EXTRA.get
+    wanted = WANTED
+    crc = _crc16
+    new_frame = _new_frame
     while i + 9 <= n:
-        magic = data[i + 8]
+        j = i + 8
+        magic = data[j]
+        if magic == 0xFD and j + 12 <= n:
+            stamp, _, plen, incompat, _, _, sysid, compid = unpack_record(data, i)
+            end = j + 10 + plen  # the CRC's first byte
+            total = plen + 25 if incompat & 0x01 else plen + 12
+            msgid = data[j + 7] | (data[j + 8] << 8) | (data[j + 9] << 16)
+            extra = crc_extra(msgid)
+            if j + total <= n and extra is not None and (
+                    msgid not in wanted
+                    or crc(_BYTE[extra], crc(data[j + 1:end], 0xFFFF))
+                    == data[end] | (data[end + 1] << 8)):
+                if incompat & 0x01:
+                    counters.signed += 1
+                counters.frames += 1
+                yield stamp, new_frame(Frame, (msgid, sysid, compid, data[j + 10:end]))
+                i = j + total
+                continue
         if magic == 0xFD or magic == 0xFE:
-            used, frame = _frame_at(data, i + 8, n, counters, check_all=False)
+            used, frame = _frame_at(data, j, n, counters, check_all=False)
             if used > 0:
                 if frame is not None:
-                    yield unpack_stamp(data, i)[0], frame
+                    yield unpack_record(data, i)[0], frame
                 i += 8 + used
                 continue
             if used == 0:  # cut short at the end of the file
@@ -311,7 +350,10 @@ class Decoder:
     """Validated readings of the configured vehicle's messages.
 
     ``decode`` returns a ``RawImu``, ``RawAttitude``, ``RawPosition``, ``RawOrigin`` or
-    ``RawHeartbeat``, or None (not ours, not read, or rejected: see ``counters``)."""
+    ``RawHeartbeat``, or None (not ours, not read, or rejected: see ``counters``).
+    ``readers[msgid](frame)`` is the same for one message id, without the look-up;
+    ``imu_fields(frame)`` is the HIGHRES_IMU reading as its validated wire fields (no
+    RawImu), for the per-sample path of the engine."""
 
     def __init__(self, system_id: int, component_id: int,
                  limits: DecodeLimits | None = None) -> None:
@@ -329,52 +371,63 @@ class Decoder:
         self.rejected = 0  # readings of our vehicle rejected as bad (sum of _reject calls)
         self.last_reject = ""
         self._use_quaternion = True  # until an ATTITUDE arrives
-        self._imu_instance_index = _wire_index(MSG_HIGHRES_IMU, "id")
-        self._imu_fields_index = _wire_index(MSG_HIGHRES_IMU, "fields_updated")
-        self._handlers = {
-            MSG_HIGHRES_IMU: self._imu,
-            MSG_ATTITUDE: self._attitude,
-            MSG_ATTITUDE_QUATERNION: self._attitude_quaternion,
-            MSG_LOCAL_POSITION_NED: self._position,
-            MSG_GPS_GLOBAL_ORIGIN: self._origin,
-            MSG_HEARTBEAT: self._heartbeat,
+        self._imu_instance = self.limits.imu_instance
+        self._imu_size = _IMU_READ.size
+        self._imu_pad = [bytes(self._imu_size - k) for k in range(self._imu_size)]
+        self.readers = {
+            MSG_HIGHRES_IMU: self.read_imu,
+            MSG_ATTITUDE: self._reader(self._attitude),
+            MSG_ATTITUDE_QUATERNION: self._reader(self._attitude_quaternion),
+            MSG_LOCAL_POSITION_NED: self._reader(self._position),
+            MSG_GPS_GLOBAL_ORIGIN: self._reader(self._origin),
+            MSG_HEARTBEAT: self._reader(self._heartbeat),
         }
 
     def reset(self) -> None:
         self._use_quaternion = True
 
     def decode(self, frame: Frame):
-        handler = self._handlers.get(frame.msgid)
-        if handler is None:
-            return None
-        if frame.sysid != self.system_id or (
-                self.component_id and frame.compid != self.component_id):
+        reader = self.readers.get(frame.msgid)
+        return None if reader is None else reader(frame)
+
+    def _reader(self, check: Callable[[tuple], Any]) -> Callable[[Frame], Any]:
+        """frame -> ``check(wire fields)`` for a message of our vehicle, else None."""
+        system_id, component_id, counters = self.system_id, self.component_id, self.counters
+
+        def read(frame: Frame):
+            msgid, sysid, compid, payload = frame
+            if sysid != system_id or (component_id and compid != component_id):
+                counters["other_vehicle"] += 1
+                return None
+            unpacker, size = _LAYOUT[msgid]
+            if len(payload) != size:
+                payload = _fit(payload, size)
+            return check(unpacker.unpack(payload))
+
+        return read
+
+    def read_imu(self, frame: Frame) -> RawImu | None:
+        f = self.imu_fields(frame)
+        return None if f is None else RawImu(f[0], (f[1], f[2], f[3]), (f[4], f[5], f[6]))
+
+    def imu_fields(self, frame: Frame) -> tuple | None:
+        """The validated HIGHRES_IMU fields ``(time_usec, xacc, yacc, zacc, xgyro, ygyro,
+        zgyro, fields_updated, id)`` of a frame of our vehicle, or None."""
+        _, sysid, compid, payload = frame
+        if sysid != self.system_id or (self.component_id and compid != self.component_id):
             self.counters["other_vehicle"] += 1
             return None
-        unpacker, size = _LAYOUT[frame.msgid]
-        payload = frame.payload
-        if len(payload) < size:  # MAVLink 2 trims trailing zero bytes
-            payload = payload + bytes(size - len(payload))
-        elif len(payload) > size:
-            payload = payload[:size]
-        return handler(unpacker.unpack(payload))
-
-    def reject(self, key: str) -> None:
-        """Count a reading of our vehicle rejected as bad under ``key`` ("MSG.field")."""
-        self.counters[key] += 1
-        self.rejected += 1
-        self.last_reject = key
-
-    _reject = reject
-
-    def _imu(self, f: tuple):
-        if f[self._imu_instance_index] != self.limits.imu_instance:
+        n = len(payload)
+        if n != self._imu_size:  # MAVLink 2 trims trailing zero bytes
+            payload = payload + self._imu_pad[n] if n < self._imu_size else _fit(
+                payload, self._imu_size)
+        t, ax, ay, az, gx, gy, gz, updated, instance = f = _IMU_READ.unpack(payload)
+        if instance != self._imu_instance:
             self.counters["HIGHRES_IMU.id"] += 1
             return None
-        if f[self._imu_fields_index] & HIGHRES_IMU_ACC_GYRO_BITS != HIGHRES_IMU_ACC_GYRO_BITS:
+        if updated & HIGHRES_IMU_ACC_GYRO_BITS != HIGHRES_IMU_ACC_GYRO_BITS:
             self._reject("HIGHRES_IMU.fields_updated")
             return None
-        t, ax, ay, az, gx, gy, gz = f[0], f[1], f[2], f[3], f[4], f[5], f[6]
         amax = self._amax
         gmax = self._gmax
         # NaN fails every comparison, so "not (|v| <= max)" rejects NaN and Inf too.
@@ -389,7 +442,15 @@ class Decoder:
             self._reject("HIGHRES_IMU.time_usec")
             return None
         self.accepted["HIGHRES_IMU"] += 1
-        return RawImu(t, (ax, ay, az), (gx, gy, gz))
+        return f
+
+    def reject(self, key: str) -> None:
+        """Count a reading of our vehicle rejected as bad under ``key`` ("MSG.field")."""
+        self.counters[key] += 1
+        self.rejected += 1
+        self.last_reject = key
+
+    _reject = reject
 
     def _attitude(self, f: tuple):
         ms, roll, pitch, yaw, p, q, r = f
@@ -403,11 +464,12 @@ class Decoder:
         if not -2 * pi <= yaw <= 2 * pi:
             self._reject("ATTITUDE.yaw")
             return None
-        gmax = self.limits.max_gyro_radps
-        for name, v in (("rollspeed", p), ("pitchspeed", q), ("yawspeed", r)):
-            if not -gmax <= v <= gmax:
-                self._reject("ATTITUDE." + name)
-                return None
+        gmax = self._gmax
+        if not (-gmax <= p <= gmax and -gmax <= q <= gmax and -gmax <= r <= gmax):
+            for name, v in (("rollspeed", p), ("pitchspeed", q), ("yawspeed", r)):
+                if not -gmax <= v <= gmax:
+                    self._reject("ATTITUDE." + name)
+                    return None
         self._use_quaternion = False
         self.accepted["ATTITUDE"] += 1
         if yaw > pi or yaw < -pi:
@@ -436,11 +498,13 @@ class Decoder:
         ms, x, y, z, vx, vy, vz = f
         pmax = self.limits.max_pos_m
         vmax = self.limits.max_vel_mps
-        for name, v, lim in (("x", x, pmax), ("y", y, pmax), ("z", z, pmax),
-                             ("vx", vx, vmax), ("vy", vy, vmax), ("vz", vz, vmax)):
-            if not -lim <= v <= lim:
-                self._reject("LOCAL_POSITION_NED." + name)
-                return None
+        if not (-pmax <= x <= pmax and -pmax <= y <= pmax and -pmax <= z <= pmax
+                and -vmax <= vx <= vmax and -vmax <= vy <= vmax and -vmax <= vz <= vmax):
+            for name, v, lim in (("x", x, pmax), ("y", y, pmax), ("z", z, pmax),
+                                 ("vx", vx, vmax), ("vy", vy, vmax), ("vz", vz, vmax)):
+                if not -lim <= v <= lim:
+                    self._reject("LOCAL_POSITION_NED." + name)
+                    return None
         self.accepted["LOCAL_POSITION_NED"] += 1
         return RawPosition(ms, (x, y, z), (vx, vy, vz))
 

@@ -18,9 +18,11 @@ go out as MAV_SEVERITY_INFO: listed, not spoken.
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
+from companion.link.decode import crc16_mcrf4xx
 from companion.link.mav import mavlink
 from companion.samples import Alert, Prediction, Status
 
@@ -37,6 +39,19 @@ SEVERITY = {
 STATUSTEXT_LEN = 50
 SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
 SEVERITY_WARNING = mavlink.MAV_SEVERITY_WARNING
+
+_TRAJ = mavlink.MAVLink_trajectory_representation_waypoints_message
+_TRAJ_ID = _TRAJ.id
+_TRAJ_CRC_EXTRA = _TRAJ.crc_extra
+_TRAJ_PAYLOAD = _TRAJ.unpacker  # wire order: time_usec, 11 float[5] (pos_x .. vel_yaw),
+# command uint16[5], valid_points
+_NAN5 = (NAN,) * MAX_WAYPOINTS
+_NAN15 = (NAN,) * (3 * MAX_WAYPOINTS)
+_NO_COMMAND = (UINT16_MAX,) * MAX_WAYPOINTS
+_NOT_VALID = (NAN,) * (11 * MAX_WAYPOINTS) + _NO_COMMAND + (0,)
+_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, len, flags x2, seq, sys, comp, id
+_CRC = struct.Struct("<H")
+_BYTES = [bytes((b,)) for b in range(256)]
 
 
 class Encoder:
@@ -71,12 +86,40 @@ class Encoder:
 
     def trajectory(self, pred: Prediction) -> bytes:
         """TRAJECTORY_REPRESENTATION_WAYPOINTS of the blended prediction (NED, m, m/s)."""
+        if self._mav.signing.sign_outgoing:
+            return self._trajectory_message(pred).pack(self._mav)
+        if pred.status is not Status.OK:
+            return self._packet(_TRAJ_ID, _TRAJ_CRC_EXTRA,
+                                _TRAJ_PAYLOAD.pack(int(pred.t0_us), *_NOT_VALID))
+        pos = np.asarray(pred.pred_ned_m)[:MAX_WAYPOINTS].tolist()
+        vel = np.asarray(pred.pred_vel_ned_mps)[:MAX_WAYPOINTS].tolist()
+        n = len(pos)
+        pad = _NAN5[n:]
+        return self._packet(_TRAJ_ID, _TRAJ_CRC_EXTRA, _TRAJ_PAYLOAD.pack(
+            int(pred.t0_us),
+            *[p[0] for p in pos], *pad, *[p[1] for p in pos], *pad, *[p[2] for p in pos], *pad,
+            *[v[0] for v in vel], *pad, *[v[1] for v in vel], *pad, *[v[2] for v in vel], *pad,
+            *_NAN15,  # acceleration
+            *[math.atan2(v[1], v[0]) for v in vel], *pad,  # course over ground
+            *_NAN5, *_NO_COMMAND, n))
+
+    def _packet(self, msgid: int, crc_extra: int, payload: bytes) -> bytes:
+        """An unsigned MAVLink 2 packet, byte for byte what pymavlink's ``pack`` gives
+        (trailing zero bytes of the payload trimmed, at least one kept)."""
+        payload = payload.rstrip(b"\0") or payload[:1]
+        mav = self._mav
+        header = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem,
+                              mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
+        crc = crc16_mcrf4xx(_BYTES[crc_extra], crc16_mcrf4xx(header[1:] + payload))
+        return header + payload + _CRC.pack(crc)
+
+    def _trajectory_message(self, pred: Prediction):
+        """The pymavlink message of ``trajectory`` (the signed path packs it)."""
         nan5 = self._nan5
         if pred.status is not Status.OK:
-            msg = mavlink.MAVLink_trajectory_representation_waypoints_message(
+            return mavlink.MAVLink_trajectory_representation_waypoints_message(
                 int(pred.t0_us), 0, nan5, nan5, nan5, nan5, nan5, nan5, nan5, nan5, nan5,
                 nan5, nan5, [UINT16_MAX] * MAX_WAYPOINTS)
-            return msg.pack(self._mav)
         pos = np.asarray(pred.pred_ned_m)[:MAX_WAYPOINTS]
         vel = np.asarray(pred.pred_vel_ned_mps)[:MAX_WAYPOINTS]
         n = pos.shape[0]
@@ -84,10 +127,9 @@ class Encoder:
         cols = [pos[:, 0].tolist() + pad, pos[:, 1].tolist() + pad, pos[:, 2].tolist() + pad,
                 vel[:, 0].tolist() + pad, vel[:, 1].tolist() + pad, vel[:, 2].tolist() + pad]
         yaw = [math.atan2(v[1], v[0]) for v in vel.tolist()] + pad  # course over ground
-        msg = mavlink.MAVLink_trajectory_representation_waypoints_message(
+        return mavlink.MAVLink_trajectory_representation_waypoints_message(
             int(pred.t0_us), n, *cols, nan5, nan5, nan5, yaw, nan5,
             [UINT16_MAX] * MAX_WAYPOINTS)
-        return msg.pack(self._mav)
 
     def statustext(self, severity: int, text: str) -> bytes:
         raw = text.encode()[:STATUSTEXT_LEN]

@@ -32,6 +32,9 @@ class ClockEvent(enum.Enum):
     BASE_CHANGED = "base_changed"  # boot time <-> UNIX time
 
 
+_OK = ClockEvent.OK
+
+
 def is_unix_time_us(time_us: int) -> bool:
     return time_us >= UNIX_THRESHOLD_US
 
@@ -55,6 +58,8 @@ class ImuClock:
         if not 0 < alpha < 1:
             raise ValueError(f"alpha must be within (0, 1), got {alpha}")
         self.nominal_period_us = 1e6 / rate_hz
+        self._period_max_us = 1.05 * self.nominal_period_us
+        self._period_min_us = 0.95 * self.nominal_period_us
         self.max_gap_us = max_gap_s * 1e6
         self.max_jitter_us = max_jitter_s * 1e6
         self.regularise = regularise
@@ -82,13 +87,14 @@ class ImuClock:
 
     def update(self, stamp_us: int) -> tuple[ClockEvent, int]:
         unix = stamp_us >= UNIX_THRESHOLD_US
-        if self._t_us is None:
+        t_us = self._t_us
+        if t_us is None:
             self.unix = unix
             return self._start(stamp_us, ClockEvent.FIRST)
         if unix != self.unix:
             self.unix = unix
             return self._start(stamp_us, ClockEvent.BASE_CHANGED)
-        since = stamp_us - self._t_us
+        since = stamp_us - t_us
         period = self._period_us
         jitter = self.max_jitter_us
         if since < -jitter or (not self.regularise and since <= 0):
@@ -96,14 +102,15 @@ class ImuClock:
         if since > self.max_gap_us:
             return self._start(stamp_us, ClockEvent.GAP)
         self._last_raw = stamp_us
-        steps = 1
         if since > period + jitter:  # samples lost within a tolerated gap
             steps = max(1, round(since / period))
             self.dropped += steps - 1
+        else:
+            steps = 1
         if not self.regularise:
             self._t_us = float(stamp_us)
-            return ClockEvent.OK, stamp_us
-        predicted = self._t_us + steps * period
+            return _OK, stamp_us
+        predicted = t_us + steps * period
         err = stamp_us - predicted
         if err < -jitter:  # early beyond the tolerance: do not let it drag the clock back
             err = -jitter
@@ -120,16 +127,16 @@ class ImuClock:
         else:
             a, b = self.alpha, self.beta
         t_new = predicted + a * err
-        floor = self._t_us + 0.5 * period  # the clock never stalls or runs backwards
-        self._t_us = t_new if t_new > floor else floor
+        floor = t_us + 0.5 * period  # the clock never stalls or runs backwards
+        t_us = t_new if t_new > floor else floor
+        self._t_us = t_us
         period += b * err / steps
-        nominal = self.nominal_period_us
-        if period > 1.05 * nominal:
-            period = 1.05 * nominal
-        elif period < 0.95 * nominal:
-            period = 0.95 * nominal
+        if period > self._period_max_us:
+            period = self._period_max_us
+        elif period < self._period_min_us:
+            period = self._period_min_us
         self._period_us = period
-        return ClockEvent.OK, round(self._t_us)
+        return _OK, round(t_us)
 
     def _start(self, stamp_us: int, event: ClockEvent) -> tuple[ClockEvent, int]:
         self.reset()
@@ -192,6 +199,13 @@ class BootClockMap:
         boot = min(self._boot_min)
         if imu != float("inf") and boot != float("inf"):
             self._offset_us = int(imu - boot)
+
+    def observe_boot_to_imu_us(self, boot_ms: int, rx_us: int) -> int | None:
+        """``observe_boot`` then ``to_imu_us`` of the same message, in one call."""
+        if self._unix:
+            self.observe_boot(boot_ms, rx_us)
+        offset = self._offset_us
+        return None if offset is None else boot_ms * 1000 + offset
 
     def to_imu_us(self, boot_ms: int) -> int | None:
         if self._offset_us is None:

@@ -20,12 +20,17 @@ from typing import Any
 import numpy as np
 
 from companion.link.decode import (
+    MSG_ATTITUDE,
+    MSG_ATTITUDE_QUATERNION,
+    MSG_GPS_GLOBAL_ORIGIN,
+    MSG_HEARTBEAT,
+    MSG_HIGHRES_IMU,
+    MSG_LOCAL_POSITION_NED,
     DecodeLimits,
     Decoder,
     Frame,
     RawAttitude,
     RawHeartbeat,
-    RawImu,
     RawOrigin,
     RawPosition,
 )
@@ -46,6 +51,7 @@ log = logging.getLogger("companion")
 
 _COLLISION_INTERVAL_US = 1_000_000
 _DEGRADED_HOLD_US = 500_000  # bad input this recent keeps the state degraded
+_CLOCK_OK = ClockEvent.OK
 
 
 def make_terrain(config: Config):
@@ -101,10 +107,10 @@ class Engine:
         self.predlog = predlog
         self.outputs = outputs  # False: no MAVLink packets (a replay without --out)
         # live: packets that must not wait for the rest of the step (the trajectory before
-        # the ground-proximity check) go straight to send(packet)
+        # the logged fields and the ground-proximity check) go straight to send(packet)
         self.send = send if outputs else None
-        if self.send is not None and hasattr(self.pipeline, "defer_gpws"):
-            self.pipeline.defer_gpws = True
+        if self.send is not None and hasattr(self.pipeline, "send_first"):
+            self.pipeline.send_first = True
         self.out: list[bytes] = []
         self._to_log: list = []
         self.stale_us = int(float(link["stale_after_s"]) * 1e6)
@@ -141,31 +147,37 @@ class Engine:
         self.degraded_episodes: Counter[str] = Counter()
         self._rejected_seen = 0
         self._bad_rx_us: int | None = None
+        d = self.decoder
+        # msgid -> (frame -> reading or None, what to do with the reading)
+        self._routes = {
+            MSG_HIGHRES_IMU: (d.imu_fields, self._imu),
+            MSG_ATTITUDE: (d.readers[MSG_ATTITUDE], self._attitude),
+            MSG_ATTITUDE_QUATERNION: (d.readers[MSG_ATTITUDE_QUATERNION], self._attitude),
+            MSG_LOCAL_POSITION_NED: (d.readers[MSG_LOCAL_POSITION_NED], self._position),
+            MSG_GPS_GLOBAL_ORIGIN: (d.readers[MSG_GPS_GLOBAL_ORIGIN], self._origin),
+            MSG_HEARTBEAT: (d.readers[MSG_HEARTBEAT], self._heartbeat),
+        }
 
     # --- input --------------------------------------------------------------------
 
     def handle(self, frame: Frame, rx_us: int) -> None:
-        r = self.decoder.decode(frame)
+        route = self._routes.get(frame.msgid)
+        if route is None:  # a message we do not read
+            return
+        read, use = route
+        r = read(frame)
         if r is None:
             if self.decoder.rejected != self._rejected_seen:
                 self._bad_input(rx_us)
             return
-        kind = type(r)
-        if kind is RawImu:
-            self._imu(r, rx_us)
-        elif kind is RawAttitude:
-            self._attitude(r, rx_us)
-        elif kind is RawPosition:
-            self._position(r, rx_us)
-        elif kind is RawOrigin:
-            self._origin(r)
-        elif kind is RawHeartbeat:
-            self.vehicle_heartbeat = r
+        use(r, rx_us)
 
-    def _imu(self, r: RawImu, rx_us: int) -> None:
+    def _imu(self, f: tuple, rx_us: int) -> None:
+        """A HIGHRES_IMU reading as its validated wire fields (``Decoder.imu_fields``)."""
+        time_usec = f[0]
         last = self._last_raw_imu_us
         if last is not None:
-            back = last - r.time_usec
+            back = last - time_usec
             if back == 0:  # the same sample again (a routing loop, a resend)
                 self.decoder.counters["HIGHRES_IMU.duplicate"] += 1
                 return
@@ -174,27 +186,33 @@ class Engine:
                 return
         if self.degraded == "link silent":
             self._recovered()
-        event, t_us = self.clock.update(r.time_usec)
-        last_raw, self._last_raw_imu_us = self._last_raw_imu_us, r.time_usec
-        self.boot_map.observe_imu(r.time_usec, self.clock.unix, rx_us)
+        clock = self.clock
+        event, t_us = clock.update(time_usec)
+        self._last_raw_imu_us = time_usec
+        self.boot_map.observe_imu(time_usec, clock.unix, rx_us)
         self.last_imu_rx_us = rx_us
-        if event is not ClockEvent.OK:
+        if event is not _CLOCK_OK:
             if self._had_imu:
-                self._reset(f"IMU clock {event.value} (time_usec {last_raw} -> "
-                            f"{r.time_usec})", event.value)
+                self._reset(f"IMU clock {event.value} (time_usec {last} -> "
+                            f"{time_usec})", event.value)
             else:
-                log.info("first HIGHRES_IMU: time_usec %d (%s time)", r.time_usec,
-                         "UNIX" if self.clock.unix else "boot")
+                log.info("first HIGHRES_IMU: time_usec %d (%s time)", time_usec,
+                         "UNIX" if clock.unix else "boot")
             self._had_imu = True
         self.last_imu_t_us = t_us
-        self._check_stale(t_us)
+        att, pos, lim = self._last_att_us, self._last_pos_us, self.stale_us
+        if self._stale or att is None or pos is None or t_us - att > lim or t_us - pos > lim:
+            self._check_stale(t_us)
         pred = self.pipeline.push_imu(ImuSample(
-            t_us, np.array(r.accel_body_mps2), np.array(r.gyro_body_radps)))
+            t_us, np.array(f[1:4]), np.array(f[4:7])))
         if pred is not None:
-            if self.send is not None and getattr(self.pipeline, "gpws_pending", False):
+            if self.send is not None and getattr(self.pipeline, "unfinished", False):
                 self._emit_early(pred)
             else:
                 self._emit(pred)
+
+    def _heartbeat(self, r: RawHeartbeat, rx_us: int) -> None:
+        self.vehicle_heartbeat = r
 
     def _check_stale(self, t_us: int) -> None:
         att, pos, lim = self._last_att_us, self._last_pos_us, self.stale_us
@@ -215,8 +233,8 @@ class Engine:
             log.info("attitude and position fresh: settling")
 
     def _attitude(self, r: RawAttitude, rx_us: int) -> None:
-        self.boot_map.observe_boot(r.time_boot_ms, rx_us)
-        t_us = self.boot_map.to_imu_us(r.time_boot_ms)
+        ms = r.time_boot_ms
+        t_us = self.boot_map.observe_boot_to_imu_us(ms, rx_us)
         if t_us is None:
             self.decoder.counters["ATTITUDE.no_time_base"] += 1
             return
@@ -224,18 +242,19 @@ class Engine:
             self.decoder.reject("ATTITUDE.time_boot_ms")
             self._bad_input(rx_us)
             return
-        if self._att_ms is not None and r.time_boot_ms <= self._att_ms:
+        last = self._att_ms
+        if last is not None and ms <= last:
             self.decoder.counters["ATTITUDE.time_not_increasing"] += 1
-            if self._att_ms - r.time_boot_ms > 1000:  # its clock restarted: follow it
-                self._att_ms = r.time_boot_ms
+            if last - ms > 1000:  # its clock restarted: follow it
+                self._att_ms = ms
             return
-        self._att_ms = r.time_boot_ms
+        self._att_ms = ms
         self._last_att_us = t_us
         self.pipeline.push_attitude(AttitudeSample(t_us, np.array(r.euler_rad)))
 
     def _position(self, r: RawPosition, rx_us: int) -> None:
-        self.boot_map.observe_boot(r.time_boot_ms, rx_us)
-        t_us = self.boot_map.to_imu_us(r.time_boot_ms)
+        ms = r.time_boot_ms
+        t_us = self.boot_map.observe_boot_to_imu_us(ms, rx_us)
         if t_us is None:
             self.decoder.counters["LOCAL_POSITION_NED.no_time_base"] += 1
             return
@@ -243,12 +262,13 @@ class Engine:
             self.decoder.reject("LOCAL_POSITION_NED.time_boot_ms")
             self._bad_input(rx_us)
             return
-        if self._pos_ms is not None and r.time_boot_ms <= self._pos_ms:
+        last = self._pos_ms
+        if last is not None and ms <= last:
             self.decoder.counters["LOCAL_POSITION_NED.time_not_increasing"] += 1
-            if self._pos_ms - r.time_boot_ms > 1000:
-                self._pos_ms = r.time_boot_ms
+            if last - ms > 1000:
+                self._pos_ms = ms
             return
-        self._pos_ms = r.time_boot_ms
+        self._pos_ms = ms
         self._last_pos_us = t_us
         self.pipeline.push_position(PositionSample(t_us, np.array(r.pos_ned_m),
                                                    np.array(r.vel_ned_mps)))
@@ -296,7 +316,7 @@ class Engine:
             self._degrade("link silent", f"no HIGHRES_IMU for "
                           f"{(now_rx_us - self.last_imu_rx_us) / 1e6:.1f} s")
 
-    def _origin(self, r: RawOrigin) -> None:
+    def _origin(self, r: RawOrigin, rx_us: int) -> None:
         self.handle_origin(r.lat_deg, r.lon_deg, r.alt_msl_m)
 
     def handle_origin(self, lat_deg: float, lon_deg: float, alt_msl_m: float) -> None:
@@ -343,13 +363,13 @@ class Engine:
         self._emit_alerts(self._emit_trajectory(pred))
 
     def _emit_early(self, pred) -> None:
-        """Live (``send``): the trajectory leaves before the ground-proximity check runs
-        (``Pipeline.defer_gpws``); alerts and the log get the checked prediction, the same
-        as ``_emit`` gives."""
+        """Live (``send``): the trajectory leaves before the rest of the prediction (logged
+        fields, ground-proximity check) is computed (``Pipeline.send_first``); alerts and
+        the log get the finished prediction, the same as ``_emit`` gives."""
         sent = self._emit_trajectory(pred)
         for pkt in self.drain():
             self.send(pkt)
-        done = self.pipeline.finish_gpws(pred)
+        done = self.pipeline.finish(pred)
         if sent is not pred:  # replaced as non-finite: keep that status and alert
             done = dataclasses.replace(done, status=sent.status, alert=sent.alert)
         self._emit_alerts(done)

@@ -30,11 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.samples import Prediction, Status
+from companion.samples import Alert, Prediction, Status
 
 log = logging.getLogger("companion")
 
-try:  # orjson writes numpy arrays directly and NaN as null; ~5x faster than json
+try:  # orjson: ~5x faster than json, and writes a non-finite float as null
     import orjson
 
     _OPTS = orjson.OPT_SERIALIZE_NUMPY
@@ -42,28 +42,28 @@ try:  # orjson writes numpy arrays directly and NaN as null; ~5x faster than jso
     def _dumps(rec: dict) -> bytes:
         return orjson.dumps(rec, option=_OPTS)
 
-    _NATIVE_ARRAYS = True
+    _NAN_AS_NULL = True
 except ImportError:  # pragma: no cover - depends on the environment
     _encode = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
     def _dumps(rec: dict) -> bytes:
         return _encode(rec).encode()
 
-    _NATIVE_ARRAYS = False
+    _NAN_AS_NULL = False
 
 
 def _finite_or_none(x: float):
     return x if math.isfinite(x) else None
 
 
-def _array(a: np.ndarray):
+def _array(a: np.ndarray | None):
+    """Nested lists of ``a`` (faster for orjson than its numpy path, same text)."""
     if a is None:
         return None
-    if _NATIVE_ARRAYS and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a  # orjson: NaN -> null
-    if np.isfinite(a).all():
-        return a.tolist()
-    return _clean(a.tolist())
+    v = a.tolist()
+    if _NAN_AS_NULL or np.isfinite(a).all():
+        return v
+    return _clean(v)
 
 
 def _clean(v):
@@ -75,6 +75,8 @@ def _clean(v):
 
 
 def _scalar(x):
+    if type(x) is float:
+        return x if math.isfinite(x) else None
     if x is None or isinstance(x, bool | str):
         return x
     if isinstance(x, int | np.integer):
@@ -94,34 +96,66 @@ def _value(v):
     return _scalar(v)
 
 
+_STATUS = {s: s.value for s in Status}
+_ALERT = {a: a.value for a in Alert}
+
+
 def prediction_record(pred: Prediction, *, log_cones: bool = False) -> dict:
     """The log object of one Prediction (the contract's field names)."""
-    ok = pred.status is Status.OK
+    status = pred.status
+    horizons = _array(np.asarray(pred.horizons_s, dtype=np.float64))
+    gpws = {str(k): _value(v) for k, v in pred.gpws.items()} if pred.gpws else {}
+    if status is Status.OK:
+        array, scalar = _array, _scalar
+        rec = {
+            "t0_us": int(pred.t0_us),
+            "t_us": int(pred.t_us),
+            "status": _STATUS[status],
+            "pos_ned_m": array(pred.pos_ned_m),
+            "vel_ned_mps": array(pred.vel_ned_mps),
+            "horizons_s": horizons,
+            "pred_ned_m": array(pred.pred_ned_m),
+            "pred_vel_ned_mps": array(pred.pred_vel_ned_mps),
+            "helix_pred_ned_m": array(pred.helix_pred_ned_m),
+            "series_pred_ned_m": array(pred.series_pred_ned_m),
+            "pred_body_m": array(pred.pred_body_m),
+            "baselines_ned_m": {k: array(v) for k, v in pred.baselines_ned_m.items()},
+            "k1_per_m": scalar(pred.k1_per_m),
+            "k2_per_m": scalar(pred.k2_per_m),
+            "dk1_ds_per_m2": scalar(pred.dk1_ds_per_m2),
+            "kw": scalar(pred.kw),
+            "jerk_mps3": scalar(pred.jerk_mps3),
+            "straight": bool(pred.straight),
+            "alert": _ALERT[pred.alert],
+            "gpws": gpws,
+        }
+        if log_cones:
+            rec["cones_ned_m"] = array(pred.cones_ned_m)
+        return rec
     rec = {
         "t0_us": int(pred.t0_us),
         "t_us": int(pred.t_us),
-        "status": pred.status.value,
-        "pos_ned_m": _array(pred.pos_ned_m) if ok else None,
-        "vel_ned_mps": _array(pred.vel_ned_mps) if ok else None,
-        "horizons_s": _array(np.asarray(pred.horizons_s, dtype=np.float64)),
-        "pred_ned_m": _array(pred.pred_ned_m) if ok else None,
-        "pred_vel_ned_mps": _array(pred.pred_vel_ned_mps) if ok else None,
-        "helix_pred_ned_m": _array(pred.helix_pred_ned_m) if ok else None,
-        "series_pred_ned_m": _array(pred.series_pred_ned_m) if ok else None,
-        "pred_body_m": _array(pred.pred_body_m) if ok else None,
-        "baselines_ned_m": ({k: _array(v) for k, v in pred.baselines_ned_m.items()}
-                            if ok else None),
-        "k1_per_m": _scalar(pred.k1_per_m) if ok else None,
-        "k2_per_m": _scalar(pred.k2_per_m) if ok else None,
-        "dk1_ds_per_m2": _scalar(pred.dk1_ds_per_m2) if ok else None,
-        "kw": _scalar(pred.kw) if ok else None,
-        "jerk_mps3": _scalar(pred.jerk_mps3) if ok else None,
+        "status": _STATUS[status],
+        "pos_ned_m": None,
+        "vel_ned_mps": None,
+        "horizons_s": horizons,
+        "pred_ned_m": None,
+        "pred_vel_ned_mps": None,
+        "helix_pred_ned_m": None,
+        "series_pred_ned_m": None,
+        "pred_body_m": None,
+        "baselines_ned_m": None,
+        "k1_per_m": None,
+        "k2_per_m": None,
+        "dk1_ds_per_m2": None,
+        "kw": None,
+        "jerk_mps3": None,
         "straight": bool(pred.straight),
-        "alert": pred.alert.value,
-        "gpws": {str(k): _value(v) for k, v in (pred.gpws or {}).items()},
+        "alert": _ALERT[pred.alert],
+        "gpws": gpws,
     }
     if log_cones:
-        rec["cones_ned_m"] = _array(pred.cones_ned_m) if ok else None
+        rec["cones_ned_m"] = None
     return rec
 
 
