@@ -120,3 +120,17 @@ def test_trajectory_packet_is_byte_for_byte_what_pymavlink_packs() -> None:
                 p = _with_values(_prediction(status, n=n), rng)
                 expected = enc._trajectory_message(p).pack(enc._mav)
                 assert enc.trajectory(p) == expected, (sysid, n, status)
+
+
+def test_every_packet_takes_the_next_sequence_number() -> None:
+    """One counter over all message kinds, wrapping at 256, so a ground station counting
+    packet loss by sequence sees none."""
+    enc = Encoder(1, 191)
+    makers = [lambda: enc.trajectory(_prediction()), lambda: enc.heartbeat(STATE_ACTIVE),
+              lambda: enc.statustext(SEVERITY[Alert.CAUTION], "TERRAIN"),
+              lambda: enc.trajectory(_prediction(Status.SETTLING)),
+              lambda: enc.collision(Alert.WARNING, 3.0, 12.0),
+              lambda: enc.set_message_interval(1, 1, 105, 200.0),
+              lambda: enc.request_message(1, 1, 49)]
+    seqs = [_parse(makers[i % len(makers)]()).get_seq() for i in range(300)]
+    assert seqs == [i % 256 for i in range(300)]

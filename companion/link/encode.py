@@ -56,7 +56,9 @@ _BYTES = [bytes((b,)) for b in range(256)]
 
 class Encoder:
     """Packs our messages as system ``system_id``, component ``component_id``
-    (MAV_COMP_ID_ONBOARD_COMPUTER by default); one sequence counter for all."""
+    (MAV_COMP_ID_ONBOARD_COMPUTER by default); one sequence counter for all, advanced
+    per packet (pymavlink's ``pack`` leaves it to ``send``, which we do not use), so a
+    ground station's packet-loss count sees every packet we make."""
 
     def __init__(self, system_id: int, component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER,
                  *, signing_key: bytes | None = None, signing_link_id: int = 0,
@@ -87,7 +89,7 @@ class Encoder:
     def trajectory(self, pred: Prediction) -> bytes:
         """TRAJECTORY_REPRESENTATION_WAYPOINTS of the blended prediction (NED, m, m/s)."""
         if self._mav.signing.sign_outgoing:
-            return self._trajectory_message(pred).pack(self._mav)
+            return self._pack(self._trajectory_message(pred))
         if pred.status is not Status.OK:
             return self._packet(_TRAJ_ID, _TRAJ_CRC_EXTRA,
                                 _TRAJ_PAYLOAD.pack(int(pred.t0_us), *_NOT_VALID))
@@ -111,7 +113,15 @@ class Encoder:
         header = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem,
                               mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
         crc = crc16_mcrf4xx(_BYTES[crc_extra], crc16_mcrf4xx(header[1:] + payload))
+        mav.seq = (mav.seq + 1) & 0xFF
         return header + payload + _CRC.pack(crc)
+
+    def _pack(self, msg) -> bytes:
+        """``msg`` packed by pymavlink with our sequence number, which then advances."""
+        mav = self._mav
+        pkt = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return pkt
 
     def _trajectory_message(self, pred: Prediction):
         """The pymavlink message of ``trajectory`` (the signed path packs it)."""
@@ -133,29 +143,29 @@ class Encoder:
 
     def statustext(self, severity: int, text: str) -> bytes:
         raw = text.encode()[:STATUSTEXT_LEN]
-        return mavlink.MAVLink_statustext_message(severity, raw, 0, 0).pack(self._mav)
+        return self._pack(mavlink.MAVLink_statustext_message(severity, raw, 0, 0))
 
     def alert_text(self, alert: Alert, text: str) -> bytes:
         return self.statustext(SEVERITY[alert], text)
 
     def heartbeat(self, system_status: int) -> bytes:
-        return mavlink.MAVLink_heartbeat_message(
+        return self._pack(mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-            system_status, 3).pack(self._mav)
+            system_status, 3))
 
     def set_message_interval(self, target_system: int, target_component: int, msgid: int,
                              rate_hz: float) -> bytes:
         """COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL: ask for ``msgid`` at ``rate_hz``."""
-        return mavlink.MAVLink_command_long_message(
+        return self._pack(mavlink.MAVLink_command_long_message(
             target_system, target_component, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-            float(msgid), 1e6 / rate_hz, 0, 0, 0, 0, 0).pack(self._mav)
+            float(msgid), 1e6 / rate_hz, 0, 0, 0, 0, 0))
 
     def request_message(self, target_system: int, target_component: int, msgid: int) -> bytes:
         """COMMAND_LONG MAV_CMD_REQUEST_MESSAGE: ask once for ``msgid`` (GPS_GLOBAL_ORIGIN,
         which autopilots send when the origin is set, not periodically)."""
-        return mavlink.MAVLink_command_long_message(
+        return self._pack(mavlink.MAVLink_command_long_message(
             target_system, target_component, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-            float(msgid), 0, 0, 0, 0, 0, 0).pack(self._mav)
+            float(msgid), 0, 0, 0, 0, 0, 0))
 
     def collision(self, alert: Alert, time_to_breach_s: float | None,
                   min_clearance_m: float | None) -> bytes:
@@ -176,10 +186,10 @@ class Encoder:
                   Alert.WARNING: mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH}[alert]
         ttb = NAN if time_to_breach_s is None else float(time_to_breach_s)
         clr = NAN if min_clearance_m is None else float(min_clearance_m)
-        return mavlink.MAVLink_collision_message(
+        return self._pack(mavlink.MAVLink_collision_message(
             mavlink.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT, 0,
             mavlink.MAV_COLLISION_ACTION_REPORT, threat, ttb, clr,
-            NAN if min_clearance_m is None else 0.0).pack(self._mav)
+            NAN if min_clearance_m is None else 0.0))
 
 
 # System status of our HEARTBEAT.

@@ -51,6 +51,7 @@ log = logging.getLogger("companion")
 
 _COLLISION_INTERVAL_US = 1_000_000
 _DEGRADED_HOLD_US = 500_000  # bad input this recent keeps the state degraded
+_MAX_SENDABLE = 1e30  # m, m/s: sums of magnitudes below float32's 3.4e38
 _CLOCK_OK = ClockEvent.OK
 
 
@@ -376,12 +377,13 @@ class Engine:
 
     def _emit_trajectory(self, pred):
         """Checks, status bookkeeping and the trajectory packet; returns the prediction
-        as sent (BAD_INPUT in place of a non-finite one)."""
+        as sent (BAD_INPUT in place of a non-finite or absurdly large one)."""
         if pred.status is Status.OK and not (
-                np.isfinite(pred.pred_ned_m).all() and np.isfinite(pred.pos_ned_m).all()
-                and np.isfinite(pred.vel_ned_mps).all()
-                and np.isfinite(pred.pred_vel_ned_mps).all()):
-            # defence in depth: the core must not do this, but never send a NaN path
+                float(np.abs(pred.pred_ned_m).max()) + float(np.abs(pred.pos_ned_m).max())
+                + float(np.abs(pred.vel_ned_mps).max())
+                + float(np.abs(pred.pred_vel_ned_mps).max()) < _MAX_SENDABLE):
+            # defence in depth: the core must not do this, but never send a NaN path (nor
+            # one beyond float32, which the packet cannot carry)
             self.decoder.counters["prediction.non_finite"] += 1
             pred = dataclasses.replace(pred, status=Status.BAD_INPUT, alert=self._alert)
         self.predictions += 1
