@@ -25,12 +25,13 @@ class ImuSample:
 
     ``accel_body_mps2`` is specific force at the IMU (Eq. 8: a_acc = a_A - L_BI g),
     about (0, 0, -9.81) in level unaccelerated flight; ``gyro_body_radps`` is the
-    body angular velocity (p, q, r).
+    body angular velocity (p, q, r). Either may be a (3,) array or a tuple of 3 floats
+    (what the link decodes: no array per sample on the hot path).
     """
 
     time_us: int
-    accel_body_mps2: np.ndarray  # (3,)
-    gyro_body_radps: np.ndarray  # (3,)
+    accel_body_mps2: np.ndarray | tuple[float, float, float]  # (3,)
+    gyro_body_radps: np.ndarray | tuple[float, float, float]  # (3,)
 
 
 @dataclass(frozen=True, slots=True)

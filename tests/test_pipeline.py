@@ -322,3 +322,16 @@ def test_sending_the_trajectory_first_gives_the_same_predictions_as_in_one_step(
                 assert all(np.array_equal(x[k], y[k], equal_nan=True) for k in x)
             else:
                 assert x == y or (x != x and y != y), f.name
+
+
+def test_imu_samples_as_tuples_give_the_same_predictions_as_arrays() -> None:
+    turn = SteadyTurn()
+    stream = samples(turn, 60.0, 1.0)
+    as_tuples = [(k, ImuSample(s.time_us, tuple(s.accel_body_mps2.tolist()),
+                               tuple(s.gyro_body_radps.tolist())) if k == "imu" else s)
+                 for k, s in stream]
+    a = _run(Pipeline(_params(turn)), stream)
+    b = _run(Pipeline(_params(turn)), as_tuples)
+    assert [o.status for o in a] == [o.status for o in b] and Status.OK in [o.status for o in a]
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x.pred_ned_m, y.pred_ned_m, equal_nan=True)

@@ -204,8 +204,7 @@ class Engine:
         att, pos, lim = self._last_att_us, self._last_pos_us, self.stale_us
         if self._stale or att is None or pos is None or t_us - att > lim or t_us - pos > lim:
             self._check_stale(t_us)
-        pred = self.pipeline.push_imu(ImuSample(
-            t_us, np.array(f[1:4]), np.array(f[4:7])))
+        pred = self.pipeline.push_imu(ImuSample(t_us, f[1:4], f[4:7]))
         if pred is not None:
             if self.send is not None and getattr(self.pipeline, "unfinished", False):
                 self._emit_early(pred)
