@@ -96,6 +96,17 @@ def _value(v):
     return _scalar(v)
 
 
+def _field(v):
+    """``_value`` with the types of the GPWS log fields tried first (str, float, bool,
+    int, None: the whole dict, every line)."""
+    t = type(v)
+    if t is str or t is bool or v is None or t is int:
+        return v
+    if t is float:
+        return v if math.isfinite(v) else None
+    return _value(v)
+
+
 _STATUS = {s: s.value for s in Status}
 _ALERT = {a: a.value for a in Alert}
 
@@ -104,7 +115,7 @@ def prediction_record(pred: Prediction, *, log_cones: bool = False) -> dict:
     """The log object of one Prediction (the contract's field names)."""
     status = pred.status
     horizons = _array(np.asarray(pred.horizons_s, dtype=np.float64))
-    gpws = {str(k): _value(v) for k, v in pred.gpws.items()} if pred.gpws else {}
+    gpws = {str(k): _field(v) for k, v in pred.gpws.items()} if pred.gpws else {}
     if status is Status.OK:
         array, scalar = _array, _scalar
         rec = {
