@@ -123,13 +123,46 @@ def mode1_level_float(height_agl_m: float, descent_rate_mps: float, scale: float
     return 1 if h < scale * M1_OUTER_H0_M + M1_OUTER_SLOPE_S * d else 0
 
 
+def _interp_float(x: float, x0: float, x1: float, y0: float, y1: float) -> float:
+    """``np.interp(x, [x0, x1], [y0, y1])`` for x0 < x1, with numpy's arithmetic: the end
+    values outside and at the ends, else slope (x - x0) + y0 with slope
+    (y1 - y0) / (x1 - x0); NaN stays NaN."""
+    if x != x:
+        return x
+    if x < x0:
+        return y0
+    if x >= x1:
+        return y1
+    if x == x0:
+        return y0
+    r = (y1 - y0) / (x1 - x0) * (x - x0) + y0
+    if r != r:  # numpy retries from the other end
+        r = (y1 - y0) / (x1 - x0) * (x - x1) + y1
+        if r != r and y0 == y1:
+            r = y0
+    return r
+
+
+def mode2_top_m_float(speed_mps: float, scale: float = 1.0) -> float:
+    """``mode2_top_m`` of one speed, in plain floats (the same operations and result)."""
+    return scale * _interp_float(speed_mps / scale, M2_TOP_LOW_SPEED_MPS, M2_TOP_HIGH_SPEED_MPS,
+                                 M2_TOP_LOW_H_M, M2_TOP_HIGH_H_M)
+
+
 def mode2_inside_float(height_agl_m: float, closure_rate_mps: float, speed_mps: float,
                        scale: float = 1.0, top_m: float | None = None) -> bool:
-    """``mode2_inside`` of one point, in plain floats (the same operations and result)."""
+    """``mode2_inside`` of one point, in plain floats (the same operations and result).
+
+    The ceiling is only worked out when it can matter: below the envelope's floor, or
+    with a ``top_m`` under the floor (the ceiling is at most ``top_m``, or NaN), the
+    point is outside whatever the ceiling."""
     h, c = height_agl_m, closure_rate_mps
+    floor = scale * M2_MIN_H_M
+    if not h >= floor or (top_m is not None and top_m < floor):
+        return False
     ceiling = _min_nan(_min_nan(scale * M2_LOW_H0_M + M2_LOW_SLOPE_S * c,
                                 scale * M2_UP_H0_M + M2_UP_SLOPE_S * c),
-                       float(mode2_top_m(speed_mps, scale)))
+                       mode2_top_m_float(speed_mps, scale))
     if top_m is not None:
         ceiling = _min_nan(ceiling, top_m)
-    return h >= scale * M2_MIN_H_M and h <= ceiling
+    return h <= ceiling

@@ -30,7 +30,7 @@ from companion.terrain.envelopes import (
     mode2_inside,
     mode2_inside_float,
 )
-from companion.terrain.escape import ESCAPE_NAMES, bank_and_load_factor, escape_paths
+from companion.terrain.escape import ESCAPE_NAMES, bank_and_load_factor, escape_paths_ned
 from companion.terrain.grid import TerrainHealth
 from companion.terrain.ned import NedTerrain
 from companion.terrain.params import GpwsParams
@@ -40,6 +40,7 @@ _RANK = {Alert.NONE: 0, Alert.CAUTION: 1, Alert.WARNING: 2}
 _TEXT = {Alert.NONE: "", Alert.CAUTION: "TERRAIN", Alert.WARNING: "PULL UP"}
 _ZERO3 = np.zeros(3)
 _T0 = np.zeros(1)
+_add_reduce = np.add.reduce
 CLOSURE_PROBE_S = 1.0  # the terrain slope for the closure rate is taken over this much track
 
 
@@ -139,31 +140,26 @@ def straight_line_path(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
 def first_breach_s(t_s: np.ndarray, clearance_m: np.ndarray, buffer_m: float) -> float | None:
     """First time the clearance (M,) drops below ``buffer_m``, linear between samples."""
     below = clearance_m < buffer_m
-    if not below.any():
+    if not below.size:
         return None
-    i = int(np.argmax(below))
+    i = int(below.argmax())  # the first True, or 0 when there is none
+    if not below[i]:
+        return None
     if i == 0:
         return float(t_s[0])
     c0, c1 = clearance_m[i - 1], clearance_m[i]
     return float(t_s[i - 1] + (c0 - buffer_m) / (c0 - c1) * (t_s[i] - t_s[i - 1]))
 
 
-@dataclass(frozen=True, slots=True)
-class _Reactive:
-    height_agl_m: float | None
-    descent_rate_mps: float
-    closure_rate_mps: float | None
-    speed_mps: float
-
-
 def _reactive(vel: np.ndarray, clr_now: float, ok_now: bool, clr_probe: float,
-              ok_probe: bool) -> _Reactive:
+              ok_probe: bool) -> tuple[float | None, float, float | None, float]:
+    """(height above terrain, descent rate, closure rate, speed) of the present state."""
     vd = float(vel[2])
     speed = math.sqrt(float(vel @ vel))
     if not ok_now:
-        return _Reactive(None, vd, None, speed)
+        return None, vd, None, speed
     closure = vd + (clr_now - clr_probe) / CLOSURE_PROBE_S if ok_probe else None
-    return _Reactive(clr_now, vd, closure, speed)
+    return clr_now, vd, closure, speed
 
 
 def _probe_point(pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
@@ -190,14 +186,83 @@ def envelope_levels(params: GpwsParams, height_agl_m: float | None, descent_rate
     return m1, m2
 
 
-def _escape_search(params: GpwsParams, t: np.ndarray, path: np.ndarray, clr: np.ndarray,
+class _PathGrid:
+    """What the assessment derives from the path's time grid alone, once per grid (the
+    pipeline hands the same grid to every call): the validity checks, the buffer growth
+    term, the grid as a list (for plain-float indexing) and the uniform-step prefix of the
+    grid for the escape search's velocity. The numbers are those the per-call code
+    would compute from the same grid."""
+
+    __slots__ = ("growth_t2", "key", "size", "step", "t", "t_list", "uniform_n", "valid")
+
+    def __init__(self, t: np.ndarray, growth_mps2: float) -> None:
+        t = np.array(t, dtype=np.float64).reshape(-1)
+        t.flags.writeable = False
+        self.t = t
+        self.key = t.tobytes()
+        self.size = t.size
+        self.t_list = t.tolist()
+        self.valid = (bool(np.isfinite(t).all()) and t.size >= 1
+                      and bool((t[1:] > t[:-1]).all()))
+        half = 0.5 * growth_mps2
+        self.growth_t2 = half * (t * t) if half > 0.0 else None
+        d = np.diff(t)
+        # np.gradient takes a grid as uniform when all its steps equal the first one
+        if d.size:
+            neq = np.nonzero(d != d[0])[0]
+            self.uniform_n = int(neq[0]) if neq.size else d.size
+            self.step = d[0]
+        else:
+            self.uniform_n, self.step = 0, None
+
+
+def _path_velocity(pp: np.ndarray, grid: _PathGrid, usable: int) -> np.ndarray:
+    """``np.gradient(pp, t[:usable], axis=0)`` (usable >= 2), with the uniform-step
+    formula written out when the grid's steps are equal (the same operations)."""
+    if usable - 1 > grid.uniform_n:
+        return np.gradient(pp, grid.t[:usable], axis=0)
+    dx = grid.step
+    out = np.empty_like(pp)
+    out[1:-1] = (pp[2:] - pp[:-2]) / (2.0 * dx)
+    out[0] = (pp[1] - pp[0]) / dx
+    out[-1] = (pp[-1] - pp[-2]) / dx
+    return out
+
+
+def _interp_rows(s: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """``np.column_stack([np.interp(s, xp, fp[:, k]) for k in range(fp.shape[1])])`` for
+    a strictly increasing, finite ``xp``: numpy's arithmetic (slope (f1 - f0) / (x1 - x0),
+    then slope (s - x0) + f0; the sample value on an exact hit and at the last point)
+    over all columns at once."""
+    n = xp.size
+    j = np.searchsorted(xp, s, side="right") - 1
+    if n < 2 or j.min() < 0 or not np.isfinite(s).all():  # left of the grid, NaN: numpy's
+        return np.column_stack([np.interp(s, xp, fp[:, k]) for k in range(fp.shape[1])])
+    last = j >= n - 1
+    jj = np.minimum(j, n - 2)
+    x0 = xp[jj]
+    f0 = fp[jj]
+    slope = (fp[jj + 1] - f0) / (xp[jj + 1] - x0)[:, None]
+    out = slope * (s - x0)[:, None] + f0
+    hit = (s == x0) & ~last
+    if hit.any():
+        out[hit] = f0[hit]
+    if last.any():
+        out[last] = fp[-1]
+    if not np.isfinite(out).all():  # numpy retries a NaN from the other end: numpy's
+        return np.column_stack([np.interp(s, xp, fp[:, k]) for k in range(fp.shape[1])])
+    return out
+
+
+def _escape_search(params: GpwsParams, grid: _PathGrid, path: np.ndarray, clr: np.ndarray,
                    usable: int, t_breach: float, vel: np.ndarray, bank: float, nz: float,
                    terrain: NedTerrain) -> tuple[float | None, str | None, bool]:
     """Time to the last escape start that clears the buffer, the best escape, and whether
     all escape paths had terrain."""
     B = params.clearance_buffer_m
     step = params.escape_delay_step_s
-    t_end = float(t[usable - 1])
+    t = grid.t
+    t_end = grid.t_list[usable - 1]
     tau_max = min(params.escape_search_s, max(t_breach - params.reaction_delay_s, 0.0) + step,
                   t_end - params.reaction_delay_s)
     if tau_max < 0.0:
@@ -206,27 +271,47 @@ def _escape_search(params: GpwsParams, t: np.ndarray, path: np.ndarray, clr: np.
     s = tau + params.reaction_delay_s
     tt, pp, cc = t[:usable], path[:usable], clr[:usable]
     if usable >= 2:
-        vp = np.gradient(pp, tt, axis=0)
+        vp = _path_velocity(pp, grid, usable)
         vp[0] = vel
+        pv = _interp_rows(s, tt, np.concatenate([pp, vp], axis=1))
+        p0, v0 = pv[:, :3], pv[:, 3:]
     else:
         vp = vel[None, :]
-    p0 = np.column_stack([np.interp(s, tt, pp[:, k]) for k in range(3)])
-    v0 = np.column_stack([np.interp(s, tt, vp[:, k]) for k in range(3)])
+        p0 = np.column_stack([np.interp(s, tt, pp[:, k]) for k in range(3)])
+        v0 = np.column_stack([np.interp(s, tt, vp[:, k]) for k in range(3)])
     V = np.sqrt(np.einsum("ij,ij->i", v0, v0))
     gamma = np.arcsin(np.clip(-v0[:, 2] / np.maximum(V, 1e-9), -1.0, 1.0))
     chi = np.arctan2(v0[:, 1], v0[:, 0])
     # least clearance along the path before each escape starts
     cummin = np.minimum.accumulate(cc)
-    idx = np.clip(np.searchsorted(tt, s, side="right") - 1, 0, usable - 1)
+    idx = np.searchsorted(tt, s, side="right") - 1
+    np.maximum(idx, 0, out=idx)  # the clip to [0, usable - 1] of integers, as two ufuncs
+    np.minimum(idx, usable - 1, out=idx)
     pre = np.minimum(cummin[idx], np.interp(s, tt, cc))
     n_steps = max(math.ceil(params.escape_duration_s / params.path_dt_s), 1)
     K = tau.size
-    esc = escape_paths(p0, V, gamma, chi, np.full(K, bank), np.full(K, nz), params, n_steps)
-    c_esc, ok_esc, _ = terrain.clearance_m(esc.reshape(-1, 3))
-    c_esc = np.where(ok_esc, c_esc, np.inf).reshape(esc.shape[:3])
-    margin = np.minimum(c_esc.min(axis=2), pre[None, :]) - B  # (E, K)
+    # the escape paths step-major, (3, J, E, K): looked up by coordinate, least over J.
+    # Over flat ground the down coordinate alone decides while north and east stay near
+    # the origin: from finite start states every step moves at most V dt (1.01 covers
+    # the rounding), so no point of an escape is farther than ``reach`` from it.
+    bank_k, nz_k = np.full(K, bank), np.full(K, nz)
+    reach = float(np.abs(p0[:, :2]).max()) + 1.01 * max(float(V.max()), 1.0) \
+        * params.path_dt_s * n_steps
+    if math.isfinite(reach + bank + nz + float(gamma.sum()) + float(chi.sum())) \
+            and terrain.flat_within(reach):
+        esc = escape_paths_ned(p0, V, gamma, chi, bank_k, nz_k, params, n_steps,
+                               horizontal=False)
+        c_esc, ok_esc, health = terrain.flat_clearance_m(esc[0].ravel())
+    else:
+        esc = escape_paths_ned(p0, V, gamma, chi, bank_k, nz_k, params, n_steps)
+        c_esc, ok_esc, health = terrain.clearance_ned_m(esc[0].ravel(), esc[1].ravel(),
+                                                        esc[2].ravel())
+    all_ok = health is TerrainHealth.OK or bool(ok_esc.all())
+    c_esc = c_esc.reshape(esc.shape[1:])
+    if not all_ok:
+        c_esc = np.where(ok_esc.reshape(esc.shape[1:]), c_esc, np.inf)
+    margin = np.minimum(c_esc.min(axis=0), pre[None, :]) - B  # (E, K)
     best = margin.max(axis=0)  # (K,)
-    all_ok = bool(ok_esc.all())
     if best[0] < 0.0:
         return 0.0, ESCAPE_NAMES[int(np.argmax(margin[:, 0]))], all_ok
     fail = np.nonzero(best < 0.0)[0]
@@ -236,6 +321,17 @@ def _escape_search(params: GpwsParams, t: np.ndarray, path: np.ndarray, clr: np.
     m0, m1 = best[k - 1], best[k]
     t_last = float(tau[k - 1] + step * m0 / (m0 - m1))
     return t_last, ESCAPE_NAMES[int(np.argmax(margin[:, k - 1]))], all_ok
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """``np.isfinite(a).all()``: a finite sum proves it in one reduction (a NaN or an
+    infinity makes the sum NaN or infinite); otherwise the element-wise check decides."""
+    return math.isfinite(_add_reduce(a, None)) or bool(np.isfinite(a).all())
+
+
+def _all_finite_floats(values: list[float]) -> bool:
+    """``_all_finite`` of a few Python floats."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
 
 
 def assess_path(params: GpwsParams, t_us: int, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
@@ -252,52 +348,79 @@ def assess_path(params: GpwsParams, t_us: int, pos_ned_m: np.ndarray, vel_ned_mp
     escape, its name), when given, stands in for the escape search (the caller's
     extrapolation of a recent one). Never raises for a data condition.
     """
+    grid = _PathGrid(np.asarray(path_t_s, dtype=np.float64), params.buffer_growth_mps2)
+    return _assess(params, grid, t_us, pos_ned_m, vel_ned_mps, acc_ned_mps2, euler_rad,
+                   path_ned_m, kw, terrain, mode2_inside_for_s, escapes, known_escape)
+
+
+def _assess(params: GpwsParams, grid: _PathGrid, t_us: int, pos_ned_m: np.ndarray,
+            vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray, euler_rad: np.ndarray,
+            path_ned_m: np.ndarray, kw: float, terrain: NedTerrain, mode2_inside_for_s: float,
+            escapes: bool, known_escape: tuple[float | None, str | None] | None) -> GpwsResult:
+    """``assess_path`` on a prepared time grid (see there)."""
     pos = np.asarray(pos_ned_m, dtype=np.float64).reshape(3)
     vel = np.asarray(vel_ned_mps, dtype=np.float64).reshape(3)
     acc = np.asarray(acc_ned_mps2, dtype=np.float64).reshape(3)
     eul = np.asarray(euler_rad, dtype=np.float64).reshape(3)
-    t = np.asarray(path_t_s, dtype=np.float64).reshape(-1)
     path = np.asarray(path_ned_m, dtype=np.float64).reshape(-1, 3)
-    if path.shape[0] != t.size:
-        raise ValueError(f"path_ned_m: expected ({t.size}, 3) rows to match path_t_s, "
+    M = grid.size
+    if path.shape[0] != M:
+        raise ValueError(f"path_ned_m: expected ({M}, 3) rows to match path_t_s, "
                          f"got {path.shape}")
     caution_s, warning_s = params.lookaheads_s(kw)
-    finite = (np.isfinite(pos).all() and np.isfinite(vel).all() and np.isfinite(acc).all()
-              and np.isfinite(eul).all() and np.isfinite(t).all() and np.isfinite(path).all()
-              and t.size >= 1 and bool((t[1:] > t[:-1]).all()))
-    if not finite:
-        return _empty(t_us, "bad_input", TerrainHealth.UNAVAILABLE, float(vel[2]),
-                      caution_s, warning_s)
-
-    query = np.empty((t.size + 2, 3))  # the state, the closure probe, the path
+    pl, vl = pos.tolist(), vel.tolist()
+    state = pl + vl + acc.tolist() + eul.tolist()
+    query = np.empty((M + 2, 3))  # the state, the closure probe, the path
     query[0] = pos
-    query[1] = _probe_point(pos, vel)
+    query[1] = (pl[0] + vl[0] * CLOSURE_PROBE_S, pl[1] + vl[1] * CLOSURE_PROBE_S, pl[2])
     query[2:] = path
-    clr_all, ok_all, health = terrain.clearance_m(query)
+    # the largest coordinate: finite shows the path finite (else the element-wise check
+    # decides), and over flat ground it bounds north and east for the direct look-up
+    reach = float(np.abs(query).max())
+    if not (_all_finite_floats(state) and grid.valid
+            and (math.isfinite(reach) or _all_finite(path))):
+        return _empty(t_us, "bad_input", TerrainHealth.UNAVAILABLE, vl[2], caution_s,
+                      warning_s)
+    if terrain.flat_within(reach):
+        clr_all, ok_all, health = terrain.flat_clearance_m(query[:, 2])
+    else:
+        clr_all, ok_all, health = terrain.clearance_m(query)
     if health is TerrainHealth.NO_ORIGIN:
-        return _empty(t_us, "no_origin", health, float(vel[2]), caution_s, warning_s)
-    rx = _reactive(vel, float(clr_all[0]), bool(ok_all[0]), float(clr_all[1]), bool(ok_all[1]))
+        return _empty(t_us, "no_origin", health, vl[2], caution_s, warning_s)
+    c_now, c_probe = clr_all[:2].tolist()
+    ok_now, ok_probe = ok_all[:2].tolist()
+    height, descent, closure, speed = _reactive(vel, c_now, ok_now, c_probe, ok_probe)
 
-    clr, ok = clr_all[2:], ok_all[2:]
-    usable = int(np.argmin(ok)) if not ok.all() else ok.size  # up to the first unknown point
-    in_caution = t[:usable] <= caution_s
-    into = np.nonzero(clr[:usable] < 0.0)[0]
-    if into.size:  # beyond the impact the path means nothing: stop at its first sample
-        in_caution[into[0] + 1:] = False
-    terrain_ok = bool(ok_all[0]) and (usable == ok.size or t[usable] > caution_s)
-    m1, m2 = envelope_levels(params, rx.height_agl_m, rx.descent_rate_mps, rx.closure_rate_mps,
-                             rx.speed_mps, with_prediction=escapes and t.size > 1 and terrain_ok)
+    clr = clr_all[2:]
+    if health is TerrainHealth.OK:  # every point valid
+        usable = M
+    else:
+        ok = ok_all[2:]
+        usable = int(np.argmin(ok)) if not ok.all() else M  # up to the first unknown point
+    terrain_ok = ok_now and (usable == M or grid.t_list[usable] > caution_s)
+    m1, m2 = envelope_levels(params, height, descent, closure, speed,
+                             with_prediction=escapes and M > 1 and terrain_ok)
 
     # the buffer grows with the horizon by the drift of an unmodelled normal acceleration
     # (buffer_growth_mps2): the prediction's own uncertainty, 1/2 a t^2
-    growth = 0.5 * params.buffer_growth_mps2
-    clr_b = clr[:usable] - growth * (t[:usable] * t[:usable]) if growth > 0.0 else clr[:usable]
-    t_breach = first_breach_s(t[:usable], clr_b, params.clearance_buffer_m) \
-        if usable > 0 else None
-    if in_caution.any():
-        cw = clr[:usable][in_caution]
-        i_min = int(np.argmin(cw))
-        min_clr, t_min = float(cw[i_min]), float(t[i_min])
+    t_breach = None
+    n_caution = min(int(grid.t.searchsorted(caution_s, "right")), usable)  # t <= caution_s
+    if usable > 0:
+        cu = clr if usable == M else clr[:usable]
+        g_t2 = grid.growth_t2
+        clr_b = cu - (g_t2 if usable == M else g_t2[:usable]) if g_t2 is not None else cu
+        if not clr_b.min() >= params.clearance_buffer_m:
+            t_breach = first_breach_s(grid.t[:usable], clr_b, params.clearance_buffer_m)
+            # beyond the impact the path means nothing: stop at its first sample (clr < 0
+            # implies clr_b < buffer, so without a breach there is no impact either)
+            into = cu < 0.0
+            i_into = int(into.argmax())
+            if into[i_into]:
+                n_caution = min(n_caution, i_into + 1)
+    if n_caution > 0:
+        cw = clr[:n_caution]
+        i_min = int(cw.argmin())
+        min_clr, t_min = float(cw[i_min]), grid.t_list[i_min]
     else:
         min_clr = t_min = None
 
@@ -306,36 +429,34 @@ def assess_path(params: GpwsParams, t_us: int, pos_ned_m: np.ndarray, vel_ned_mp
         t_last, esc_name = known_escape
     elif escapes and t_breach is not None and usable >= 1:
         bank, nz = bank_and_load_factor(vel, acc, eul)
-        t_last, esc_name, esc_ok = _escape_search(params, t, path, clr, usable, t_breach, vel,
-                                                  bank, nz, terrain)
+        t_last, esc_name, esc_ok = _escape_search(params, grid, path, clr, usable, t_breach,
+                                                  vel, bank, nz, terrain)
         terrain_ok = terrain_ok and esc_ok
 
-    causes: list[tuple[int, str]] = []
+    # the first warning cause, else the first caution cause
     if t_breach is not None and t_breach <= warning_s:
-        causes.append((2, "path_warning"))
-    if t_last is not None and t_last <= params.escape_margin_s:
-        causes.append((2, "escape"))
-    if m1 == 2:
-        causes.append((2, "mode1_warning"))
-    if m2 and mode2_inside_for_s >= params.mode2_pull_up_after_s:
-        causes.append((2, "mode2_warning"))
-    if t_breach is not None and t_breach <= caution_s:
-        causes.append((1, "path_caution"))
-    if m1 == 1:
-        causes.append((1, "mode1_caution"))
-    if m2:
-        causes.append((1, "mode2_caution"))
-    level, reason = max(causes, key=lambda c: c[0]) if causes else (0, "")
-    if not causes and not terrain_ok:
-        reason = "terrain_unavailable"
+        level, reason = 2, "path_warning"
+    elif t_last is not None and t_last <= params.escape_margin_s:
+        level, reason = 2, "escape"
+    elif m1 == 2:
+        level, reason = 2, "mode1_warning"
+    elif m2 and mode2_inside_for_s >= params.mode2_pull_up_after_s:
+        level, reason = 2, "mode2_warning"
+    elif t_breach is not None and t_breach <= caution_s:
+        level, reason = 1, "path_caution"
+    elif m1 == 1:
+        level, reason = 1, "mode1_caution"
+    elif m2:
+        level, reason = 1, "mode2_caution"
+    else:
+        level, reason = 0, ("" if terrain_ok else "terrain_unavailable")
     raw = _LEVELS[level]
     return GpwsResult(
         t_us=int(t_us), alert=raw, raw_alert=raw, reason=reason, time_to_breach_s=t_breach,
         min_clearance_m=min_clr, time_of_min_clearance_s=t_min, time_to_last_escape_s=t_last,
-        escape=esc_name, terrain_ok=terrain_ok, health=health, height_agl_m=rx.height_agl_m,
-        descent_rate_mps=rx.descent_rate_mps, closure_rate_mps=rx.closure_rate_mps,
-        mode1_level=m1, mode2_inside=m2, caution_lookahead_s=caution_s,
-        warning_lookahead_s=warning_s)
+        escape=esc_name, terrain_ok=terrain_ok, health=health, height_agl_m=height,
+        descent_rate_mps=descent, closure_rate_mps=closure, mode1_level=m1, mode2_inside=m2,
+        caution_lookahead_s=caution_s, warning_lookahead_s=warning_s)
 
 
 def _empty(t_us: int, reason: str, health: TerrainHealth, descent: float, caution_s: float,
@@ -439,6 +560,7 @@ class GroundProximity:
         self._mode2 = _Mode2Timer()
         self._escape_us = round(params.escape_interval_s * 1e6)
         self._esc: tuple[int, float | None, str | None] | None = None
+        self._grids: dict[bytes, _PathGrid] = {}
 
     def reset(self) -> None:
         self._latch.reset()
@@ -469,6 +591,18 @@ class GroundProximity:
     def path_time_grid(self) -> np.ndarray:
         return path_time_grid(self.params)
 
+    def _grid(self, path_t_s: np.ndarray) -> _PathGrid:
+        """The prepared time grid of ``path_t_s``, kept across calls by its content (the
+        pipeline alternates between its path grid and the one-point reactive grid)."""
+        t = np.asarray(path_t_s, dtype=np.float64).reshape(-1)
+        key = t.tobytes()
+        grid = self._grids.get(key)
+        if grid is None:
+            if len(self._grids) >= 8:
+                self._grids.clear()
+            grid = self._grids[key] = _PathGrid(t, self.params.buffer_growth_mps2)
+        return grid
+
     def assess(self, t_us: int, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
                acc_ned_mps2: np.ndarray, euler_rad: np.ndarray, path_t_s: np.ndarray,
                path_ned_m: np.ndarray, kw: float, terrain: NedTerrain) -> GpwsResult:
@@ -476,13 +610,13 @@ class GroundProximity:
 
         See ``assess_path`` for the arguments; ``alert`` of the result has the hysteresis.
         """
+        grid = self._grid(path_t_s)
         inside_for = self._mode2.inside_for_s(t_us)
-        known = self._known_escape(t_us) if np.size(path_t_s) > 1 else None
-        r = assess_path(self.params, t_us, pos_ned_m, vel_ned_mps, acc_ned_mps2, euler_rad,
-                        path_t_s, path_ned_m, kw, terrain, mode2_inside_for_s=inside_for,
-                        known_escape=known)
+        known = self._known_escape(t_us) if grid.size > 1 else None
+        r = _assess(self.params, grid, t_us, pos_ned_m, vel_ned_mps, acc_ned_mps2, euler_rad,
+                    path_ned_m, kw, terrain, inside_for, True, known)
         if known is None:  # a fresh search (or none needed: no breach on the path)
-            searched = r.time_to_breach_s is not None and np.size(path_t_s) > 1 \
+            searched = r.time_to_breach_s is not None and grid.size > 1 \
                 and r.health is not TerrainHealth.NO_ORIGIN
             self._esc = (int(t_us), r.time_to_last_escape_s, r.escape) if searched else None
         elif r.time_to_breach_s is None:
@@ -549,12 +683,12 @@ def envelope_alert(params: GpwsParams, pos_ned_m: np.ndarray, vel_ned_mps: np.nd
     clr, ok, health = terrain.clearance_m(np.vstack([pos, _probe_point(pos, vel)]))
     if health is TerrainHealth.NO_ORIGIN:
         return Alert.NONE, False
-    rx = _reactive(vel, float(clr[0]), bool(ok[0]), float(clr[1]), bool(ok[1]))
-    if rx.height_agl_m is None:
+    height, descent, closure, speed = _reactive(vel, float(clr[0]), bool(ok[0]), float(clr[1]),
+                                                bool(ok[1]))
+    if height is None:
         return Alert.NONE, False
-    m1 = int(mode1_level(rx.height_agl_m, rx.descent_rate_mps, params.envelope_scale))
-    m2 = rx.closure_rate_mps is not None and bool(
-        mode2_inside(rx.height_agl_m, rx.closure_rate_mps, rx.speed_mps, params.envelope_scale))
+    m1 = int(mode1_level(height, descent, params.envelope_scale))
+    m2 = closure is not None and bool(mode2_inside(height, closure, speed, params.envelope_scale))
     level = m1
     if m2:
         level = max(level, 2 if mode2_inside_for_s >= params.mode2_pull_up_after_s else 1)

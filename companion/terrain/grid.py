@@ -92,6 +92,7 @@ class GeodeticGrid:
         self.n_lon = lon.size
         self._h = np.ascontiguousarray(h, dtype=np.float32)
         self._flat = self._h.ravel()
+        self._corner_offsets = np.array([0, 1, self.n_lon, self.n_lon + 1], dtype=np.intp)
 
     @property
     def lat_deg(self) -> np.ndarray:
@@ -125,23 +126,34 @@ class GeodeticGrid:
         fi = (lat - self.lat0_deg) / self.dlat_deg
         fj = (lon - self.lon0_deg) / self.dlon_deg
         eps = 1e-9
-        inside = ((fi >= -eps) & (fi <= self.n_lat - 1 + eps)
-                  & (fj >= -eps) & (fj <= self.n_lon - 1 + eps))
-        fi = np.where(inside, fi, 0.0)
-        fj = np.where(inside, fj, 0.0)
-        i0 = np.clip(np.floor(fi).astype(np.intp), 0, self.n_lat - 2)
-        j0 = np.clip(np.floor(fj).astype(np.intp), 0, self.n_lon - 2)
-        ti = np.clip(fi - i0, 0.0, 1.0)
-        tj = np.clip(fj - j0, 0.0, 1.0)
+        lo, hi_i, hi_j = -eps, self.n_lat - 1 + eps, self.n_lon - 1 + eps
+        # all points inside (the usual case) shown by the extremes; a NaN fails it too
+        if fi.size and fi.min() >= lo and fi.max() <= hi_i and fj.min() >= lo \
+                and fj.max() <= hi_j:
+            inside = None
+        else:
+            inside = (fi >= lo) & (fi <= hi_i) & (fj >= lo) & (fj <= hi_j)
+            fi = np.where(inside, fi, 0.0)
+            fj = np.where(inside, fj, 0.0)
+        i0 = np.floor(fi).astype(np.intp)
+        j0 = np.floor(fj).astype(np.intp)
+        np.maximum(i0, 0, out=i0)  # the clip of integers, as two ufuncs
+        np.minimum(i0, self.n_lat - 2, out=i0)
+        np.maximum(j0, 0, out=j0)
+        np.minimum(j0, self.n_lon - 2, out=j0)
+        ti = (fi - i0).clip(0.0, 1.0)
+        tj = (fj - j0).clip(0.0, 1.0)
         k = i0 * self.n_lon + j0
-        f = self._flat
-        h00 = f[k].astype(np.float64)
-        h01 = f[k + 1].astype(np.float64)
-        h10 = f[k + self.n_lon].astype(np.float64)
-        h11 = f[k + self.n_lon + 1].astype(np.float64)
-        h = (h00 * (1.0 - tj) + h01 * tj) * (1.0 - ti) + (h10 * (1.0 - tj) + h11 * tj) * ti
-        valid = inside & np.isfinite(h)
-        h[~valid] = np.nan
+        # the four corners in one gather: (N, 4) of h00, h01, h10, h11
+        corners = self._flat[k[:, None] + self._corner_offsets].astype(np.float64)
+        h00, h01, h10, h11 = corners.T
+        rj = 1.0 - tj
+        h = (h00 * rj + h01 * tj) * (1.0 - ti) + (h10 * rj + h11 * tj) * ti
+        valid = np.isfinite(h)
+        if inside is not None:
+            valid &= inside
+        if not valid.all():
+            h[~valid] = np.nan
         return h, valid
 
     def __repr__(self) -> str:

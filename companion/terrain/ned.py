@@ -6,7 +6,8 @@ config. As autopilots define LOCAL_POSITION_NED, the down coordinate is the alti
 below the origin's (alt_msl = alt0_msl - d), not a depth below the tangent plane: the
 tangent plane rises d^2 / 2R above the ground (8 m at 10 km, 31 m at 20 km), which
 would read as clearance the vehicle does not have. North and east go to latitude and
-longitude through ``pymap3d.ned2geodetic`` on the WGS-84 ellipsoid.
+longitude through pymap3d on the WGS-84 ellipsoid (``ned2geodetic``'s two steps,
+``enu2uvw`` and ``ecef2geodetic``, with the origin's ECEF position computed once).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ class NedTerrain:
     a ``TerrainHealth``; invalid points carry NaN and ``valid = False``.
     """
 
-    __slots__ = ("_h0", "_lat0", "_lon0", "model")
+    __slots__ = ("_ecef0", "_ell", "_h0", "_lat0", "_lon0", "model")
 
     def __init__(self, model: TerrainModel,
                  origin: tuple[float, float, float] | None = None) -> None:
@@ -66,6 +67,11 @@ class NedTerrain:
             if not (np.isfinite(h0) and -1000.0 <= h0 <= 50000.0):
                 raise ValueError(f"origin: altitude must be within [-1000, 50000] m MSL, got {h0}")
             self._lat0, self._lon0, self._h0 = lat0, lon0, h0
+        # per origin, once: the WGS-84 ellipsoid and the origin's ECEF position, which
+        # pymap3d.ned2geodetic would work out again at every query
+        self._ell = pymap3d.Ellipsoid.from_name("wgs84")
+        self._ecef0 = (None if origin is None
+                       else pymap3d.geodetic2ecef(self._lat0, self._lon0, self._h0, self._ell))
 
     def with_origin(self, lat_deg: float, lon_deg: float, alt_msl_m: float) -> NedTerrain:
         """The same terrain seen from a new NED origin."""
@@ -87,11 +93,18 @@ class NedTerrain:
         if self._lat0 is None:
             return None
         p = np.asarray(pos_ned_m, dtype=np.float64).reshape(-1, 3)
-        lat, lon, _ = pymap3d.ned2geodetic(p[:, 0], p[:, 1], 0.0,
-                                           self._lat0, self._lon0, self._h0)
+        lat, lon = self._lat_lon(p[:, 0], p[:, 1])
+        return lat, lon, self._h0 - p[:, 2]
+
+    def _lat_lon(self, n: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Latitude and longitude (deg) of north and east coordinates (N,): the steps of
+        pymap3d.ned2geodetic(n, e, 0, lat0, lon0, h0), ENU -> ECEF with the origin's ECEF
+        position kept from the constructor, then ECEF -> geodetic."""
+        x0, y0, z0 = self._ecef0
+        u, v, w = pymap3d.enu2uvw(e, n, -0.0, self._lat0, self._lon0)
+        lat, lon, _ = pymap3d.ecef2geodetic(x0 + u, y0 + v, z0 + w, self._ell)
         return (np.atleast_1d(np.asarray(lat, dtype=np.float64)),
-                np.atleast_1d(np.asarray(lon, dtype=np.float64)),
-                self._h0 - p[:, 2])
+                np.atleast_1d(np.asarray(lon, dtype=np.float64)))
 
     def clearance_m(self, pos_ned_m: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
@@ -101,20 +114,61 @@ class NedTerrain:
         local vertical). Negative means below the terrain surface.
         """
         p = np.asarray(pos_ned_m, dtype=np.float64).reshape(-1, 3)
+        # (all of p within the limit, one contiguous pass, implies north and east are)
         if self._lat0 is not None and type(self.model) is FlatTerrain and p.shape[0] and \
-                float(np.abs(p[:, :2]).max()) < _FLAT_DIRECT_M:
-            alt = self._h0 - p[:, 2]
-            valid = np.isfinite(alt)
-            clearance = np.where(valid, alt - self.model.elevation_msl_m, np.nan)
-            return clearance, valid, _health(valid)
-        geo = self.geodetic(p)
-        if geo is None:
-            return _no_origin(p.shape[0])
-        lat, lon, alt = geo
+                (float(np.abs(p).max()) < _FLAT_DIRECT_M
+                 or float(np.abs(p[:, :2]).max()) < _FLAT_DIRECT_M):
+            return self._flat_clearance(p[:, 2])
+        return self._clearance(p[:, 0], p[:, 1], p[:, 2])
+
+    def clearance_ned_m(self, north_m: np.ndarray, east_m: np.ndarray, down_m: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
+        """``clearance_m`` of points given by their coordinates, three (N,) arrays (for
+        callers that hold the coordinates apart: no (N, 3) array to build)."""
+        n = np.asarray(north_m, dtype=np.float64).reshape(-1)
+        e = np.asarray(east_m, dtype=np.float64).reshape(-1)
+        d = np.asarray(down_m, dtype=np.float64).reshape(-1)
+        if self._lat0 is not None and type(self.model) is FlatTerrain and n.size and \
+                float(np.abs(n).max()) < _FLAT_DIRECT_M and float(np.abs(e).max()) < _FLAT_DIRECT_M:
+            return self._flat_clearance(d)
+        return self._clearance(n, e, d)
+
+    def flat_within(self, reach_m: float) -> bool:
+        """True when, for points whose north and east lie within ``reach_m`` of the origin,
+        the down coordinate alone gives the clearance (flat terrain, an origin known):
+        then ``flat_clearance_m`` answers as ``clearance_ned_m`` would."""
+        return self._lat0 is not None and type(self.model) is FlatTerrain \
+            and reach_m < _FLAT_DIRECT_M
+
+    def flat_clearance_m(self, down_m: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
+        """``clearance_ned_m`` of points (N,) given by their down coordinates alone, for
+        points that ``flat_within`` covers (the caller's bound on north and east)."""
+        return self._flat_clearance(np.asarray(down_m, dtype=np.float64).reshape(-1))
+
+    def _flat_clearance(self, down_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
+        """Flat terrain near the origin: the clearance is the altitude less the elevation."""
+        alt = self._h0 - down_m
+        valid = np.isfinite(alt)
+        if valid.all():  # the common case: no NaN to put in
+            alt -= self.model.elevation_msl_m
+            return alt, valid, TerrainHealth.OK
+        return np.where(valid, alt - self.model.elevation_msl_m, np.nan), valid, \
+            TerrainHealth.UNAVAILABLE
+
+    def _clearance(self, n: np.ndarray, e: np.ndarray, d: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
+        """The general look-up: geodetic position, the model's height under it."""
+        if self._lat0 is None:
+            return _no_origin(n.size)
+        lat, lon = self._lat_lon(n, e)
+        alt = self._h0 - d
         terrain, valid = self.model.height_msl_m(lat, lon)
         valid = valid & np.isfinite(alt)
-        clearance = np.where(valid, alt - terrain, np.nan)
-        return clearance, valid, _health(valid)
+        if valid.all():
+            alt -= terrain
+            return alt, valid, TerrainHealth.OK
+        return np.where(valid, alt - terrain, np.nan), valid, TerrainHealth.UNAVAILABLE
 
     def height_msl_m(self, pos_ned_m: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray, TerrainHealth]:
