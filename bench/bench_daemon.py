@@ -8,7 +8,9 @@
 - CPU share of one core and RSS of that subprocess while it runs live at 200 Hz IMU +
   50 Hz ATTITUDE + 50 Hz LOCAL_POSITION_NED (real time);
 - start-up: process start to the first HEARTBEAT (``udpout`` link, so it need not wait
-  for a peer).
+  for a peer);
+- output step: in-process, the IMU frame of an output tick to its trajectory handed to
+  ``send``, with warm caches and after evicting them (the live regime, reproducibly).
 
 The stream is the synthetic F-16-like steady turn of tests/test_link_synth.py (or
 ``--tlog``). Medians and spread of ``--repeat`` runs; JSON to bench/results/bench_daemon.json.
@@ -298,6 +300,42 @@ def bench_live(path: Path, config_path: Path, duration_s: float) -> dict:
     }
 
 
+def bench_output_step(path: Path, config, evict_mb: int = 64) -> dict:
+    """In-process, no sockets: ``Engine.handle`` of the HIGHRES_IMU frame of an output tick
+    to its trajectory handed to ``send`` (as live), p50/p99 in us; "warm" back to back,
+    "cold" after ``evict_mb`` MB were touched just before that frame (what other
+    processes do to the caches in the 50 ms between outputs live, reproducibly)."""
+    import numpy as np
+
+    from companion.service.engine import Engine
+
+    data = path.read_bytes()
+    frames = list(iter_tlog(data, FrameCounters()))
+    junk = np.ones(evict_mb * (1 << 20) // 8)
+    out = {}
+    sent: list[float] = []
+    for mode in ("warm", "cold"):
+        engine = Engine(config, send=lambda pkt: sent.append(time.perf_counter()))
+        steps, imu_since = [], 0
+        for stamp, frame in frames:
+            if frame.msgid == MSG_HIGHRES_IMU:
+                imu_since += 1
+                if mode == "cold" and imu_since == 10:  # the next output's frame
+                    junk += 1.0
+            sent.clear()
+            t = time.perf_counter()
+            engine.handle(frame, stamp)
+            if sent:
+                steps.append((sent[0] - t) * 1e6)
+                imu_since = 0
+            engine.drain()
+            engine.write_log()
+        steps.sort()
+        out[mode] = {"p50_us": steps[len(steps) // 2], "p99_us": steps[int(0.99 * len(steps))],
+                     "n": len(steps)}
+    return {"evict_mb": evict_mb, **out}
+
+
 def bench_startup(config_path: Path, repeat: int) -> dict:
     times = []
     for _ in range(repeat):
@@ -348,6 +386,7 @@ def main() -> int:
             "replay_no_gpws": bench_replay(
                 path, load_config(args.config, overrides={"gpws": {"enabled": False}}),
                 args.repeat),
+            "output_step": bench_output_step(path, config),
             "startup": bench_startup(args.config, max(3, args.repeat // 2)),
             "live": bench_live(path, args.config, args.live_s),
             "jitter": bench_jitter(args.config),
@@ -361,6 +400,11 @@ def main() -> int:
     print(f"live: latency p50 {lv['latency_ms']['p50']:.3f} ms, p99 {lv['latency_ms']['p99']:.3f}"
           f" ms (n={lv['outputs_timed']}); CPU {100 * lv['cpu_share_of_one_core']:.1f} % of one "
           f"core; RSS {lv['rss_mb']:.1f} MB (max {lv['rss_max_mb']:.1f})")
+    os_ = results["output_step"]
+    print(f"output step in-process (IMU frame in -> trajectory to send): warm p50 "
+          f"{os_['warm']['p50_us']:.0f} us, p99 {os_['warm']['p99_us']:.0f} us; after "
+          f"evicting {os_['evict_mb']} MB: p50 {os_['cold']['p50_us']:.0f} us, p99 "
+          f"{os_['cold']['p99_us']:.0f} us")
     su = results["startup"]["start_to_first_heartbeat_s"]
     print(f"start-up to first HEARTBEAT: {su['median']:.3f} s [{su['min']:.3f}, {su['max']:.3f}]")
     print("stamp jitter (send-time stamps, |N(0, j)|): j_us regularised resets ok/outputs "

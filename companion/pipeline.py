@@ -89,7 +89,11 @@ from companion.prediction.intrinsics import (
     SplitTurns,
     vertical_axis_weight,
 )
-from companion.prediction.series import series_frenet, series_frenet_tangent
+from companion.prediction.series import (
+    series_frenet,
+    series_frenet_tangent,
+    series_frenet_with_tangent,
+)
 from companion.samples import (
     Alert,
     AttitudeSample,
@@ -262,6 +266,8 @@ class Pipeline:
         self._turns = SplitTurns(self._gyro.grid, nh) if self._gyro is not None else None
         # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
         self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
+        self._series_fade_near = self._series_fade[:nh].copy()
+        self._h_list = h.tolist()
         self._min_speed = float(pp.min_speed_mps)
         self._straight_accel = float(pp.straight_accel_mps2)
         self._jerk_lo = float(pp.jerk_helix_mps3)
@@ -272,7 +278,6 @@ class Pipeline:
         self._att = _Ring(3, self._stale_us)
         self._pos = _Ring(6, self._stale_us)
         # scratch for the per-output numbers (the returned arrays are new each time)
-        self._pv = np.empty(6)
         self._zero3 = np.zeros(3)
         self._hel = np.empty((hx.size, 3))
         self._ser = np.empty((hx.size, 3))
@@ -480,9 +485,9 @@ class Pipeline:
             alert=alert, gpws=gpws,
         )
 
-    def _state_at(self, t0_us: int, t_us: int) -> tuple[tuple[float, ...], np.ndarray,
-                                                           np.ndarray] | None:
-        """Attitude (roll, pitch, yaw) and position, velocity at t0, or None (NO_STATE)."""
+    def _state_at(self, t0_us: int, t_us: int) -> tuple[tuple[float, ...], list[float]] | None:
+        """Attitude (roll, pitch, yaw) and position + velocity (6 floats) at t0, or None
+        (NO_STATE)."""
         att, pos = self._att, self._pos
         if att.count == 0 or pos.count == 0:
             return None
@@ -498,18 +503,18 @@ class Pipeline:
             y = _wrap(y0 + f * _wrap(float(e1[2]) - y0))
         else:
             r, p, y = r0, p0, y0
-        pv = self._pv
-        newest = pos.head
         if t0_us >= pos.newest_us or pos.count == 1:
             # at or after the newest sample (or only one): dead-reckon with its velocity
-            pv[:] = pos.values[newest]
+            pv = pos.values[pos.head].tolist()
             dt_s = (t0_us - pos.newest_us) * 1e-6
             if dt_s > 0.0:
-                pv[:3] += dt_s * pv[3:]
+                pv[0] += dt_s * pv[3]
+                pv[1] += dt_s * pv[4]
+                pv[2] += dt_s * pv[5]
         else:
             i0, i1, f = pos.bracket(t0_us)
             if i0 == i1:  # before the oldest sample: hold it
-                pv[:] = pos.values[i0]
+                pv = pos.values[i0].tolist()
             else:
                 # cubic Hermite on positions and velocities; its derivative for the velocity
                 dt_s = (int(pos.times[i1]) - int(pos.times[i0])) * 1e-6
@@ -517,18 +522,19 @@ class Pipeline:
                 f2, f3 = f * f, f * f * f
                 h00, h10, h01, h11 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f, 3 * f2 - 2 * f3, f3 - f2
                 d00, d10, d11 = 6 * f2 - 6 * f, 3 * f2 - 4 * f + 1, 3 * f2 - 2 * f
-                pv[:] = [h00 * a[j] + h01 * b[j] + dt_s * (h10 * a[j + 3] + h11 * b[j + 3])
-                         for j in (0, 1, 2)] + [d00 * (a[j] - b[j]) / dt_s + d10 * a[j + 3]
-                                                + d11 * b[j + 3] for j in (0, 1, 2)]
-        return (r, p, y), pv[:3], pv[3:]
+                pv = [h00 * a[j] + h01 * b[j] + dt_s * (h10 * a[j + 3] + h11 * b[j + 3])
+                      for j in (0, 1, 2)] + [d00 * (a[j] - b[j]) / dt_s + d10 * a[j + 3]
+                                             + d11 * b[j + 3] for j in (0, 1, 2)]
+        return (r, p, y), pv
 
     def _predict(self, t0_us: int, t_us: int, est: tuple[np.ndarray, np.ndarray]
                  ) -> Prediction:
         state = self._state_at(t0_us, t_us)
         if state is None:
             return self._empty(Status.NO_STATE, t0_us, t_us)
-        (roll, pitch, yaw), pos0, vel = state
-        pos0, vel = pos0.copy(), vel.copy()  # (views of the interpolation scratch)
+        (roll, pitch, yaw), pv = state
+        pos0, vel = np.array(pv[:3]), np.array(pv[3:])
+        v = pv[3:]
         acc_est, gyr_est = est  # (channel, derivative order)
         af, afd = acc_est.T.tolist()[:2]
         w, dw, d2w = gyr_est.T.tolist()[:3]
@@ -537,7 +543,6 @@ class Pipeline:
         a_b, j_b, A_b = cg_kinematics_floats(af, afd, w, dw, d2w, gb, self._ra)
         a_n = _rot(R, a_b)
         A_n = _rot(R, A_b)
-        v = vel.tolist()
         fs = frenet_state(v, a_n, A_n, self._min_speed, self._straight_accel)
         if fs.status is FrenetStatus.LOW_SPEED:
             return self._empty(Status.LOW_SPEED, t0_us, t_us)
@@ -575,33 +580,36 @@ class Pipeline:
             k1h, k2h = k1, k2
         speed = fs.speed_mps
         nh = self._nh
-        s = speed * self._hx
         F = np.array((fs.t, fs.n, fs.b))  # rows t, n, b: dR_F @ F = L_IF dR_F
-        Fh = F if fh is fs else np.array((fh.t, fh.n, fh.b))
         psi_dot = turn_rate_radps(roll, pitch, w[1], w[2])
-        ser, ser_t = self._ser, self._ser_t
         if self._gyro_mode and not straight:
             # far out: the settling turn, from the steady averages while the averaged
             # helix is a steady turn's (K_W = 1, axis vertical, Eq. 3), else from the
             # instantaneous values and the heading-rate trend; near: the series in
-            # transients. Here the output horizons; the GPWS grid in _rest_fields.
-            series_frenet(k1, k2, dk1, s[:nh], out=ser[:nh])
-            series_frenet_tangent(k1, k2, dk1, s[:nh], out=ser_t[:nh])
-            d_ser = ser[:nh] @ F
+            # transients. Here the output horizons, stacked (positions, tangents); the
+            # GPWS grid in _rest_fields.
+            s_near = [speed * x for x in self._h_list]
+            ser = series_frenet_with_tangent(k1, k2, dk1, s_near) @ F
             wf = kw
             if fh.status is FrenetStatus.OK:
                 wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
-            ws = (1.0 - kw) * self._series_fade
-            wh = 1.0 - ws
             turns, weights = self._gyro.far_turns(vel, speed, roll, pitch, a_avg_n, w_avg,
                                                   a_n, w, dw, psi_dot, wf)
-            d_long, long_t = self._turns.near(vel, turns, weights)
-            d_ned = wh[:nh] * d_long + ws[:nh] * d_ser
-            pred_vel = speed * (wh[:nh] * long_t + ws[:nh] * (ser_t[:nh] @ F))
+            ws = (1.0 - kw) * self._series_fade_near
+            blend = self._turns.near(vel, turns, weights)
+            blend *= 1.0 - ws
+            blend += ws * ser
+            d_ned = blend[0]
+            pred_vel = blend[1]
+            pred_vel *= speed
+            d_ser = ser[0]
             # the averaged helix (only logged) and the far path's rest
-            helix = (k1h, k2h, fh.status is FrenetStatus.STRAIGHT, s[:nh], Fh)
-            far = (wh[nh:], ws[nh:], k1, k2, dk1, s[nh:], F)
+            helix = (k1h, k2h, fh.status is FrenetStatus.STRAIGHT, s_near, fh)
+            far = (k1, k2, dk1, speed, F)
         else:
+            s = speed * self._hx
+            Fh = F if fh is fs else np.array((fh.t, fh.n, fh.b))
+            ser, ser_t = self._ser, self._ser_t
             hel, hel_t = self._hel, self._hel_t
             if straight:
                 hel[:] = 0.0
@@ -648,14 +656,14 @@ class Pipeline:
         t0_us, pos0, vel, a_n, euler, R, kw, psi_dot, d_ned, d_ser, helix, far = rest
         h, nh = self._horizons, self._nh
         if isinstance(helix, tuple):  # gyro mode: the averaged Frenet helix
-            k1h, k2h, flat, s_near, Fh = helix
+            k1h, k2h, flat, s_near, fh = helix
             hel = self._hel[:nh]
             if flat:
                 hel[:] = 0.0
                 hel[:, 0] = s_near
             else:
-                helix_frenet(k1h, k2h, s_near, out=hel)
-            helix = hel @ Fh
+                helix_frenet(k1h, k2h, np.array(s_near), out=hel)
+            helix = hel @ np.array((fh.t, fh.n, fh.b))
         a_arr = np.array(a_n)
         hh = h[:, None]
         straight_bl = pos0 + hh * vel
@@ -671,11 +679,13 @@ class Pipeline:
         }
         if self._gp is not None:
             if isinstance(far, tuple):
-                wh, ws, k1, k2, dk1, s_far, F = far
+                k1, k2, dk1, speed, F = far
                 ser = self._ser[nh:]
-                series_frenet(k1, k2, dk1, s_far, out=ser)
-                d_far, _ = self._turns.far()
-                path = wh * d_far + ws * (ser @ F)
+                series_frenet(k1, k2, dk1, speed * self._hx[nh:], out=ser)
+                ws = (1.0 - kw) * self._series_fade[nh:]
+                path = self._turns.far()[0]
+                path *= 1.0 - ws
+                path += ws * (ser @ F)
             else:
                 path = far.copy()
             path += pos0

@@ -190,3 +190,13 @@ def test_blend_weight_follows_the_paper_thresholds(jerk: float, kw: float) -> No
     j_ft = 10.0
     assert blend_weight(j_ft * 0.3048, 3 * 0.3048, 20 * 0.3048) == pytest.approx(10 / 17)
     assert blend_weights(np.array([jerk]), 0.9144, 6.096)[0] == pytest.approx(kw, abs=1e-12)
+
+
+def test_series_with_tangent_is_both_series_functions_to_the_bit() -> None:
+    from companion.prediction.series import series_frenet_with_tangent
+
+    s = [120.0, 240.0, 360.5, 480.0, 600.25]
+    both = series_frenet_with_tangent(2e-3, -4e-4, 1.5e-6, s)
+    assert both.shape == (2, 5, 3)
+    assert np.array_equal(both[0], series_frenet(2e-3, -4e-4, 1.5e-6, np.array(s)))
+    assert np.array_equal(both[1], series_frenet_tangent(2e-3, -4e-4, 1.5e-6, np.array(s)))

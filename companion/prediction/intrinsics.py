@@ -257,10 +257,10 @@ def settling_path(grid: HorizonGrid, vel_ned_mps, turns, weights
     track_accel, trend_s): displacements (H, 3) and the blended tangents (H, 3), in one
     pass over the grid (the integral is linear: the tangents are blended first)."""
     path = _SettlingPath(grid, vel_ned_mps, turns, weights)
-    if path.result is not None:
-        return path.result
-    path.columns(0, grid.tau_s.size)
-    return path.rows(0, grid.index.size, grid.tau_s.size)
+    if path.result is None:
+        path.columns(0, grid.tau_s.size)
+    disp, tan = path.rows(0, grid.index.size, grid.tau_s.size)
+    return disp, tan
 
 
 class _SettlingPath:
@@ -281,7 +281,7 @@ class _SettlingPath:
         speed = math.sqrt(vh * vh + vd * vd)
         h = grid.horizons_s
         if speed == 0.0:
-            self.result = (np.zeros((h.size, 3)), np.zeros((h.size, 3)))
+            self.result = np.zeros((2, h.size, 3))
             return
         chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
         if not any(tp - tb != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0)
@@ -295,10 +295,11 @@ class _SettlingPath:
             np.multiply(np.sin(chi), vh / speed, out=tan[..., 1])
             tan[..., 2] = vd / speed
             if k == 1:
-                self.result = (bases[0], tan[0])
+                self.result = np.stack((bases[0], tan[0]))
             else:
                 w0, w1 = weights
-                self.result = (w0 * bases[0] + w1 * bases[1], w0 * tan[0] + w1 * tan[1])
+                self.result = np.stack((w0 * bases[0] + w1 * bases[1],
+                                        w0 * tan[0] + w1 * tan[1]))
             return
         self.coef = np.array(
             [(chi0, tb, tp - tb, ta if ts == TREND_S else 0.0) for tp, _, tb, ta, ts in turns]
@@ -325,17 +326,19 @@ class _SettlingPath:
         np.multiply(cs[:, :k], cs[0, k:], out=tan[:2])  # (cos chi, sin chi) cos gamma
         np.negative(cs[1, k:], out=tan[2])
 
-    def rows(self, r0: int, r1: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
-        """Horizons [r0, r1) of the blend: displacements and tangents, from grid columns
-        [0, cols) (``columns`` must have filled them; the horizons must end by then)."""
+    def rows(self, r0: int, r1: int, cols: int) -> np.ndarray:
+        """Horizons [r0, r1) of the blend, (2, r1 - r0, 3): [0] displacements, [1] unit
+        tangents, from grid columns [0, cols) (``columns`` must have filled them; the
+        horizons must end by then)."""
         if self.result is not None:
-            d, t = self.result
-            return d[r0:r1], t[r0:r1]
+            return self.result[:, r0:r1]
         grid = self.grid
         tan = self.wk @ grid._tan[:, :self.k, :cols]  # (3, cols), blended
-        disp = grid.weights[r0:r1, :cols] @ tan.T
-        disp *= self.speed
-        return disp, tan.T[grid.index[r0:r1]]
+        out = np.empty((2, r1 - r0, 3))
+        np.matmul(grid.weights[r0:r1, :cols], tan.T, out=out[0])
+        out[0] *= self.speed
+        np.take(tan, grid.index[r0:r1], axis=1, out=out[1].T)
+        return out
 
 
 def vertical_axis_weight(t, b, k1_per_m: float, k2_per_m: float,
@@ -513,15 +516,16 @@ class SplitTurns:
         self.cut = int(grid.index[:n_near].max()) + 1  # grid columns the near part needs
         self._path: _SettlingPath | None = None
 
-    def near(self, vel_ned_mps, turns, weights) -> tuple[np.ndarray, np.ndarray]:
-        """Rows [0, n_near) of ``settling_path`` (displacements, tangents)."""
+    def near(self, vel_ned_mps, turns, weights) -> np.ndarray:
+        """Rows [0, n_near) of ``settling_path``: (2, n_near, 3), [0] displacements,
+        [1] tangents."""
         p = self._path = _SettlingPath(self.grid, vel_ned_mps, turns, weights)
         if p.result is None:
             p.columns(0, self.cut)
         return p.rows(0, self.n_near, self.cut)
 
-    def far(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rows [n_near, H) of the last ``near()``'s path."""
+    def far(self) -> np.ndarray:
+        """Rows [n_near, H) of the last ``near()``'s path, as ``near`` gives them."""
         p, self._path = self._path, None
         if p is None:
             raise ValueError("far: no near() to continue")

@@ -59,6 +59,24 @@ def series_frenet_tangent(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float
     return out
 
 
+def series_frenet_with_tangent(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float,
+                               s_m: list[float]) -> np.ndarray:
+    """``series_frenet`` and ``series_frenet_tangent`` at a few arc lengths (a list of
+    floats) in one array (2, H, 3): [0] the positions, [1] the tangents; the same
+    operations, so the same numbers, with one array made instead of four."""
+    k1, k2, dk1 = float(k1_per_m), float(k2_per_m), float(dk1_ds_per_m2)
+    kk, k12, hk1 = k1 * k1, k1 * k2, 0.5 * k1
+    pos: list[float] = []
+    tan: list[float] = []
+    for si in s_m:
+        s2 = si * si
+        s3 = s2 * si / 6.0
+        pos += (si - kk * s3, hk1 * s2 + dk1 * s3, k12 * s3)
+        h2 = 0.5 * si * si
+        tan += (1.0 - kk * h2, k1 * si + dk1 * h2, k12 * h2)
+    return np.array(pos + tan).reshape(2, len(s_m), 3)
+
+
 def second_order_frenet(k1_per_m: float, s_m: np.ndarray) -> np.ndarray:
     """Eq. 6 without its third-order terms: (s, k1 s^2/2, 0)."""
     s = np.asarray(s_m, dtype=np.float64)
