@@ -117,10 +117,10 @@ def _wrap(x: float) -> float:
     return (x + math.pi) % _TWO_PI - math.pi
 
 
-def _finite3(x: np.ndarray) -> bool:
-    """All three components finite (per-sample check: plain floats, not numpy calls)."""
-    isfinite = math.isfinite
-    return isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2])
+def _finite6(a, b) -> bool:
+    """All components of two 3-vectors finite, by one check of their sum (NaN and inf
+    propagate; a sum beyond the float range, from absurd values, counts as not finite)."""
+    return math.isfinite(a[0] + a[1] + a[2] + b[0] + b[1] + b[2])
 
 
 class _Ring:
@@ -268,6 +268,8 @@ class Pipeline:
         self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
         self._series_fade_near = self._series_fade[:nh].copy()
         self._h_list = h.tolist()
+        self._h_col = h[:, None]
+        self._half_h2 = 0.5 * self._h_col * self._h_col
         self._min_speed = float(pp.min_speed_mps)
         self._straight_accel = float(pp.straight_accel_mps2)
         self._jerk_lo = float(pp.jerk_helix_mps3)
@@ -388,7 +390,7 @@ class Pipeline:
     def push_position(self, sample: PositionSample) -> None:
         """Buffer a position + velocity sample (older than the newest buffered one: dropped)."""
         p, v = sample.pos_ned_m, sample.vel_ned_mps
-        if not (_finite3(p) and _finite3(v)):
+        if not _finite6(p, v):
             self.dropped_position += 1
             return
         if not self._pos.push(int(sample.time_us), p, v):
@@ -407,7 +409,7 @@ class Pipeline:
             elif dt > self._stale_us:
                 self._restart_smoother()
         acc, gyr = sample.accel_body_mps2, sample.gyro_body_radps
-        if not (_finite3(acc) and _finite3(gyr)):
+        if not _finite6(acc, gyr):
             self._bad_input = True
             self._restart_smoother()
             self._last_imu_us = t_us
@@ -665,8 +667,7 @@ class Pipeline:
                 helix_frenet(k1h, k2h, np.array(s_near), out=hel)
             helix = hel @ np.array((fh.t, fh.n, fh.b))
         a_arr = np.array(a_n)
-        hh = h[:, None]
-        straight_bl = pos0 + hh * vel
+        straight_bl = pos0 + self._h_col * vel
         fields = {
             "helix_pred_ned_m": helix + pos0,
             "series_pred_ned_m": d_ser[:nh] + pos0,
@@ -674,7 +675,7 @@ class Pipeline:
             "cones_ned_m": cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max),
             "baselines_ned_m": {
                 "straight": straight_bl,
-                "const_accel": straight_bl + (0.5 * hh * hh) * a_arr,
+                "const_accel": straight_bl + self._half_h2 * a_arr,
                 "circular": circular_continuation(self._zero3, vel, psi_dot, h) + pos0},
         }
         if self._gp is not None:

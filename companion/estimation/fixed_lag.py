@@ -373,8 +373,11 @@ class SensorSmoother:
 
     def update(self, accel_body_mps2: np.ndarray, gyro_body_radps: np.ndarray) -> None:
         """``step`` without computing the estimate (see ``estimate``)."""
-        self._ya[...] = accel_body_mps2
-        self._yg[...] = gyro_body_radps
+        if type(accel_body_mps2) is tuple and type(gyro_body_radps) is tuple:
+            self._y[:] = accel_body_mps2 + gyro_body_radps  # (what the link decodes)
+        else:
+            self._ya[...] = accel_body_mps2
+            self._yg[...] = gyro_body_radps
         self._bank.update(self._y)
 
     def estimate(self) -> tuple[np.ndarray, np.ndarray] | None:
