@@ -267,6 +267,8 @@ class Pipeline:
         # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
         self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
         self._series_fade_near = self._series_fade[:nh].copy()
+        hf = hx[nh:, None]
+        self._fade_powers_far = self._series_fade[nh:] * np.hstack((hf, hf * hf, hf * hf * hf))
         self._h_list = h.tolist()
         self._h_col = h[:, None]
         self._half_h2 = 0.5 * self._h_col * self._h_col
@@ -680,13 +682,18 @@ class Pipeline:
         }
         if self._gp is not None:
             if isinstance(far, tuple):
+                # the blend on the GPWS grid: the settling turn's rest, and the series
+                # (Eq. 6 with s = |V| h, a cubic in h) weighted (1 - K_W) fade(h) as
+                # (fade h, fade h^2, fade h^3) @ coefficients @ frame
                 k1, k2, dk1, speed, F = far
-                ser = self._ser[nh:]
-                series_frenet(k1, k2, dk1, speed * self._hx[nh:], out=ser)
-                ws = (1.0 - kw) * self._series_fade[nh:]
+                c1 = (1.0 - kw) * speed
+                c2 = c1 * speed
+                c3 = c2 * speed / 6.0
+                coef = np.array(((c1, 0.0, 0.0), (0.0, 0.5 * k1 * c2, 0.0),
+                                 (-k1 * k1 * c3, dk1 * c3, k1 * k2 * c3)))
                 path = self._turns.far()[0]
-                path *= 1.0 - ws
-                path += ws * (ser @ F)
+                path *= 1.0 - (1.0 - kw) * self._series_fade[nh:]
+                path += self._fade_powers_far @ (coef @ F)
             else:
                 path = far.copy()
             path += pos0
