@@ -8,19 +8,20 @@ numpy array, frames and units in the field name:
 - NED: the LOCAL_POSITION_NED frame (x north, y east, z down), flat non-rotating Earth.
 - body: FRD (x forward, y right, z down), as MAVLink reports it.
 
-Samples are frozen: the core never changes what it is given.
+Samples are immutable (named tuples: made once per message on the hot path, so made
+cheaply) and the core never changes what it is given.
 """
 
 from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 
-@dataclass(frozen=True, slots=True)
-class ImuSample:
+class ImuSample(NamedTuple):
     """One HIGHRES_IMU reading.
 
     ``accel_body_mps2`` is specific force at the IMU (Eq. 8: a_acc = a_A - L_BI g),
@@ -34,16 +35,14 @@ class ImuSample:
     gyro_body_radps: np.ndarray | tuple[float, float, float]  # (3,)
 
 
-@dataclass(frozen=True, slots=True)
-class AttitudeSample:
+class AttitudeSample(NamedTuple):
     """Attitude as 3-2-1 Euler angles (roll, pitch, yaw) in rad, NED to body."""
 
     time_us: int
     euler_rad: np.ndarray  # (3,) roll, pitch, yaw
 
 
-@dataclass(frozen=True, slots=True)
-class PositionSample:
+class PositionSample(NamedTuple):
     """c.g. position and velocity in the local NED frame (LOCAL_POSITION_NED)."""
 
     time_us: int

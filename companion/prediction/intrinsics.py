@@ -337,7 +337,7 @@ class _SettlingPath:
         out = np.empty((2, r1 - r0, 3))
         np.matmul(grid.weights[r0:r1, :cols], tan.T, out=out[0])
         out[0] *= self.speed
-        np.take(tan, grid.index[r0:r1], axis=1, out=out[1].T)
+        out[1] = tan.T[grid.index[r0:r1]]
         return out
 
 

@@ -52,6 +52,12 @@ log = logging.getLogger("companion")
 _COLLISION_INTERVAL_US = 1_000_000
 _DEGRADED_HOLD_US = 500_000  # bad input this recent keeps the state degraded
 _MAX_SENDABLE = 1e30  # m, m/s: sums of magnitudes below float32's 3.4e38
+
+
+def _largest(a: np.ndarray) -> float:
+    """max |a| (NaN if any is NaN), by the ufuncs themselves: ndarray.max goes through a
+    Python wrapper."""
+    return float(np.maximum.reduce(np.abs(a), axis=None))
 _CLOCK_OK = ClockEvent.OK
 
 
@@ -378,9 +384,8 @@ class Engine:
         """Checks, status bookkeeping and the trajectory packet; returns the prediction
         as sent (BAD_INPUT in place of a non-finite or absurdly large one)."""
         if pred.status is Status.OK and not (
-                float(np.abs(pred.pred_ned_m).max()) + float(np.abs(pred.pos_ned_m).max())
-                + float(np.abs(pred.vel_ned_mps).max())
-                + float(np.abs(pred.pred_vel_ned_mps).max()) < _MAX_SENDABLE):
+                _largest(pred.pred_ned_m) + _largest(pred.pos_ned_m)
+                + _largest(pred.vel_ned_mps) + _largest(pred.pred_vel_ned_mps) < _MAX_SENDABLE):
             # defence in depth: the core must not do this, but never send a NaN path (nor
             # one beyond float32, which the packet cannot carry)
             self.decoder.counters["prediction.non_finite"] += 1
