@@ -150,6 +150,12 @@ def bench_replay(path: Path, config, repeat: int) -> dict:
         crc = "fastcrc (pymavlink and ours)"
     except ImportError:
         crc = "pure Python (pymavlink and ours)"
+    try:
+        import orjson  # noqa: F401
+
+        log_json = "orjson (extra fast)"
+    except ImportError:
+        log_json = "standard library json (no extra fast)"
     return {
         "tlog_messages": n_msgs,
         "log_span_s": s["log_span_s"],
@@ -164,6 +170,7 @@ def bench_replay(path: Path, config, repeat: int) -> dict:
         "replay_shell_s": _spread(shell),
         "shell_over_pymavlink_decode": statistics.median(shell) / statistics.median(floors),
         "crc": crc,
+        "log_json": log_json,
     }
 
 
@@ -427,7 +434,7 @@ def _print_replay(name: str, r: dict) -> None:
           f"ratio {r['replay_over_pymavlink_decode']['median']:.2f} "
           f"[{r['replay_over_pymavlink_decode']['min']:.2f}, "
           f"{r['replay_over_pymavlink_decode']['max']:.2f}]; our decode "
-          f"{r['our_decode_s']['median']:.3f} s")
+          f"{r['our_decode_s']['median']:.3f} s; CRC {r['crc']}, log {r['log_json']}")
     print(f"  breakdown: core pipeline {r['replay_pipeline_s']['median']:.3f} s, shell "
           f"(decode, time base, samples, log, outputs) {r['replay_shell_s']['median']:.3f} s = "
           f"{r['shell_over_pymavlink_decode']:.2f} x the pymavlink decode-only time")
