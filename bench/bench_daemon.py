@@ -238,13 +238,35 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def bench_live(path: Path, config_path: Path, duration_s: float) -> dict:
-    """Real-time stream to a daemon subprocess; latency IMU in -> waypoints out."""
+# The machine's floor for bench_live: a Python process that only answers every 10th
+# HIGHRES_IMU datagram with a message 332 (no decoding, no prediction).
+_RESPONDER = r"""
+import socket, sys
+from pymavlink.dialects.v20 import common as mavlink
+mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+nan5 = [float("nan")] * 5
+reply = mavlink.MAVLink_trajectory_representation_waypoints_message(
+    0, 0, *([nan5] * 11), [0xFFFF] * 5).pack(mav)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", int(sys.argv[1])))
+n = 0
+while True:
+    data, peer = s.recvfrom(65536)
+    if len(data) > 9 and data[7] == 105 and data[8] == 0:
+        n += 1
+        if n % 10 == 0:
+            s.sendto(reply, peer)
+"""
+
+
+def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
+    """Real-time stream to a daemon subprocess; latency IMU in -> waypoints out.
+    ``config_path`` None: the trivial responder instead (the floor of this harness)."""
     port = _free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "companion.service.cli", "run", "--config", str(config_path),
-         "--link", f"udpin:127.0.0.1:{port}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cmd = [sys.executable, "-c", _RESPONDER, str(port)] if config_path is None else [
+        sys.executable, "-m", "companion.service.cli", "run", "--config", str(config_path),
+        "--link", f"udpin:127.0.0.1:{port}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ps = psutil.Process(proc.pid)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setblocking(False)
@@ -396,6 +418,7 @@ def main() -> int:
             "output_step": bench_output_step(path, config),
             "startup": bench_startup(args.config, max(3, args.repeat // 2)),
             "live": bench_live(path, args.config, args.live_s),
+            "live_floor": bench_live(path, None, args.live_s),
             "jitter": bench_jitter(args.config),
         }
     results["targets"] = {
@@ -407,6 +430,9 @@ def main() -> int:
     print(f"live: latency p50 {lv['latency_ms']['p50']:.3f} ms, p99 {lv['latency_ms']['p99']:.3f}"
           f" ms (n={lv['outputs_timed']}); CPU {100 * lv['cpu_share_of_one_core']:.1f} % of one "
           f"core; RSS {lv['rss_mb']:.1f} MB (max {lv['rss_max_mb']:.1f})")
+    fl = results["live_floor"]["latency_ms"]
+    print(f"  floor (a Python responder answering every 10th IMU datagram): p50 "
+          f"{fl['p50']:.3f} ms, p99 {fl['p99']:.3f} ms")
     os_ = results["output_step"]
     print(f"output step in-process (IMU frame in -> trajectory to send): warm p50 "
           f"{os_['warm']['p50_us']:.0f} us, p99 {os_['warm']['p99_us']:.0f} us; after "
