@@ -43,10 +43,13 @@ class PredictionParams:
 
 @dataclass(frozen=True, slots=True)
 class ConeParams:
-    """Cones of feasible positions (Eq. 17)."""
+    """Cones of feasible positions (Eq. 17). ``enabled`` False: not traced (nothing
+    consumes them: the service sends no cones, the log has them only with
+    ``output.log_cones``); ``Prediction.cones_ned_m`` is then empty, (0, E, H, 3)."""
 
     load_factor_steps: tuple[float, ...] = (1.0, 2.0)
     n_max: float = 4.0
+    enabled: bool = True
 
 
 @dataclass(frozen=True, slots=True)

@@ -251,6 +251,9 @@ class Pipeline:
         self._nan_3 = np.full(3, np.nan)
         self._nan_cones = np.full((steps.size, EDGES_PER_CONE, h.size, 3), np.nan)
         self._steps = steps
+        self._cones = bool(cp.enabled)
+        self._no_cones = np.empty((0, EDGES_PER_CONE, h.size, 3))
+        self._no_cones.setflags(write=False)
         self._n_max = float(cp.n_max)
         self._ra = ra
         self._gyro_mode = pp.intrinsics == "gyro"
@@ -674,7 +677,8 @@ class Pipeline:
             "helix_pred_ned_m": helix + pos0,
             "series_pred_ned_m": d_ser[:nh] + pos0,
             "pred_body_m": d_ned @ np.array(R).reshape(3, 3),
-            "cones_ned_m": cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max),
+            "cones_ned_m": cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max)
+            if self._cones else self._no_cones,
             "baselines_ned_m": {
                 "straight": straight_bl,
                 "const_accel": straight_bl + self._half_h2 * a_arr,

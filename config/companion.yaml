@@ -228,7 +228,8 @@ output:
   rotate_mib: 100
   # Rotated files kept. [1, 100]. Default 5.
   rotate_keep: 5
-  # Write the cone edge paths into the prediction log (large). Default false.
+  # Write the cone edge paths into the prediction log (large). Default false: the cones
+  # are then not traced at all (nothing else consumes them).
   log_cones: false
   # The daemon writes the log in whole lines at least this often (and at exit);
   # 0 writes every line at once. [0, 60] s. Default 1. Replay writes in large blocks.

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from companion.params import FT_M, PipelineParams
+from companion.params import FT_M, ConeParams, PipelineParams
 from companion.service.config import SCHEMA, ConfigError, Field, default_text, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,7 +59,9 @@ def _close(a, b) -> bool:
 
 
 def test_defaults_build_the_core_defaults() -> None:
-    assert _close(load_config().pipeline_params(), PipelineParams())
+    # but for the cones: traced for the log only, off by default (output.log_cones)
+    assert _close(load_config().pipeline_params(),
+                  PipelineParams(cones=ConeParams(enabled=False)))
 
 
 def test_f16_config_carries_the_paper_values() -> None:

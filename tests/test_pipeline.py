@@ -335,3 +335,25 @@ def test_imu_samples_as_tuples_give_the_same_predictions_as_arrays() -> None:
     assert [o.status for o in a] == [o.status for o in b] and Status.OK in [o.status for o in a]
     for x, y in zip(a, b, strict=True):
         assert np.array_equal(x.pred_ned_m, y.pred_ned_m, equal_nan=True)
+
+
+def test_cones_are_traced_only_when_enabled_and_nothing_else_changes() -> None:
+    turn = SteadyTurn()
+    stream = samples(turn, 60.0, 1.0)
+    on = _run(Pipeline(_params(turn)), stream)
+    off = _run(Pipeline(replace(_params(turn), cones=ConeParams(enabled=False))), stream)
+    ok = [(a, b) for a, b in zip(on, off, strict=True) if a.status is Status.OK]
+    assert ok
+    for a, b in ok:
+        assert np.isfinite(a.cones_ned_m).all() and a.cones_ned_m.shape[0] == 2
+        assert b.cones_ned_m.shape == (0, *a.cones_ned_m.shape[1:])
+        assert np.array_equal(a.pred_ned_m, b.pred_ned_m)
+        assert np.array_equal(a.baselines_ned_m["circular"], b.baselines_ned_m["circular"])
+
+
+def test_the_config_traces_cones_only_for_the_log() -> None:
+    from companion.service.config import load_config
+
+    assert load_config(None).pipeline_params().cones.enabled is False
+    cfg = load_config(None, overrides={"output": {"log_cones": True}})
+    assert cfg.pipeline_params().cones.enabled is True

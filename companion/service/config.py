@@ -424,6 +424,7 @@ class Config:
             cones=ConeParams(
                 load_factor_steps=tuple(float(x) for x in co["load_factor_steps"]),
                 n_max=float(co["n_max"]),
+                enabled=bool(v["output"]["log_cones"]),  # their only consumer
             ),
             gpws=self.gpws_params(),
         )
