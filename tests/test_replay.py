@@ -166,3 +166,21 @@ def test_unix_time_imu_stamps_are_aligned_with_boot_time_attitude(tmp_path) -> N
     diff = max(np.max(np.abs(np.asarray(ra["pred_ned_m"]) - np.asarray(rb["pred_ned_m"])))
                for ra, rb in ok)
     assert diff < 1e-6
+
+
+def test_replay_leaves_the_collector_as_it_found_it_and_makes_no_garbage(tmp_path: Path) -> None:
+    """replay_file runs without the cyclic collector (its loop makes no reference
+    cycles); afterwards the collector is on again, with next to nothing to collect."""
+    import gc
+
+    log = tmp_path / "t.tlog"
+    write_turn_tlog(log, duration_s=5.0)
+    cfg = load_config(F16)
+    gc.collect()
+    assert gc.isenabled()
+    replay_file(log, cfg, tmp_path / "p.jsonl")
+    assert gc.isenabled()
+    short = gc.collect()
+    write_turn_tlog(log, duration_s=20.0)
+    replay_file(log, cfg, tmp_path / "p.jsonl")
+    assert gc.collect() <= short + 20  # a 4x longer log: no more garbage per message

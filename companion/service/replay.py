@@ -57,10 +57,10 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
     n = 0
     t_start = time.perf_counter()
     handle, write_log = engine.handle, engine.write_log
-    thresholds = gc.get_threshold()
-    gc.collect()
-    gc.freeze()
-    gc.set_threshold(100_000, 50, 100)  # few, cheap collections: the loop makes no cycles
+    collecting = gc.isenabled()
+    # the loop makes no reference cycles (a whole replay leaves ~130 unreachable objects,
+    # the engine's own): refcounting frees everything, a collection would only walk the heap
+    gc.disable()
     try:
         for stamp, frame in iter_tlog(data, frames):
             n += 1
@@ -78,8 +78,8 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
                         out_f.write(pack_stamp(stamp))
                         out_f.write(pkt)
     finally:
-        gc.set_threshold(*thresholds)
-        gc.unfreeze()
+        if collecting:
+            gc.enable()
         predlog.close()
         if out_f is not None:
             out_f.close()
