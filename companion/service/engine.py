@@ -51,13 +51,13 @@ log = logging.getLogger("companion")
 
 _COLLISION_INTERVAL_US = 1_000_000
 _DEGRADED_HOLD_US = 500_000  # bad input this recent keeps the state degraded
-_MAX_SENDABLE = 1e30  # m, m/s: sums of magnitudes below float32's 3.4e38
+_MAX_SENDABLE = 1e30  # m, m/s: magnitudes well below float32's 3.4e38
 
 
-def _largest(a: np.ndarray) -> float:
-    """max |a| (NaN if any is NaN), by the ufuncs themselves: ndarray.max goes through a
-    Python wrapper."""
-    return float(np.maximum.reduce(np.abs(a), axis=None))
+def _largest(*arrays: np.ndarray) -> float:
+    """max |x| over the 1-d ``arrays`` (NaN if any is NaN), in three numpy calls (by the
+    ufuncs themselves: ndarray.max goes through a Python wrapper)."""
+    return float(np.maximum.reduce(np.abs(np.concatenate(arrays))))
 _CLOCK_OK = ClockEvent.OK
 
 
@@ -383,9 +383,9 @@ class Engine:
     def _emit_trajectory(self, pred):
         """Checks, status bookkeeping and the trajectory packet; returns the prediction
         as sent (BAD_INPUT in place of a non-finite or absurdly large one)."""
-        if pred.status is Status.OK and not (
-                _largest(pred.pred_ned_m) + _largest(pred.pos_ned_m)
-                + _largest(pred.vel_ned_mps) + _largest(pred.pred_vel_ned_mps) < _MAX_SENDABLE):
+        if pred.status is Status.OK and not _largest(
+                pred.pred_ned_m.ravel(), pred.pred_vel_ned_mps.ravel(), pred.pos_ned_m,
+                pred.vel_ned_mps) < _MAX_SENDABLE:
             # defence in depth: the core must not do this, but never send a NaN path (nor
             # one beyond float32, which the packet cannot carry)
             self.decoder.counters["prediction.non_finite"] += 1
