@@ -433,11 +433,10 @@ class Decoder:
         # NaN fails every comparison, so "not (|v| <= max)" rejects NaN and Inf too.
         if not (-amax <= ax <= amax and -amax <= ay <= amax and -amax <= az <= amax
                 and -gmax <= gx <= gmax and -gmax <= gy <= gmax and -gmax <= gz <= gmax):
-            for name, v, lim in (("xacc", ax, amax), ("yacc", ay, amax), ("zacc", az, amax),
-                                 ("xgyro", gx, gmax), ("ygyro", gy, gmax), ("zgyro", gz, gmax)):
-                if not -lim <= v <= lim:
-                    self._reject("HIGHRES_IMU." + name)
-                    return None
+            if self._first_out_of_range("HIGHRES_IMU.", (
+                    ("xacc", ax, amax), ("yacc", ay, amax), ("zacc", az, amax),
+                    ("xgyro", gx, gmax), ("ygyro", gy, gmax), ("zgyro", gz, gmax))):
+                return None
         if t == 0:
             self._reject("HIGHRES_IMU.time_usec")
             return None
@@ -451,6 +450,16 @@ class Decoder:
         self.last_reject = key
 
     _reject = reject
+
+    def _first_out_of_range(self, prefix: str, checks) -> bool:
+        """Reject, under ``prefix + name``, the first of ``checks`` (name, value, limit)
+        whose value is beyond +-limit (or NaN); True when one was (the slow path of a
+        range check that failed as a whole)."""
+        for name, v, lim in checks:
+            if not -lim <= v <= lim:
+                self._reject(prefix + name)
+                return True
+        return False
 
     def _attitude(self, f: tuple):
         ms, roll, pitch, yaw, p, q, r = f
@@ -500,11 +509,10 @@ class Decoder:
         vmax = self.limits.max_vel_mps
         if not (-pmax <= x <= pmax and -pmax <= y <= pmax and -pmax <= z <= pmax
                 and -vmax <= vx <= vmax and -vmax <= vy <= vmax and -vmax <= vz <= vmax):
-            for name, v, lim in (("x", x, pmax), ("y", y, pmax), ("z", z, pmax),
-                                 ("vx", vx, vmax), ("vy", vy, vmax), ("vz", vz, vmax)):
-                if not -lim <= v <= lim:
-                    self._reject("LOCAL_POSITION_NED." + name)
-                    return None
+            if self._first_out_of_range("LOCAL_POSITION_NED.", (
+                    ("x", x, pmax), ("y", y, pmax), ("z", z, pmax),
+                    ("vx", vx, vmax), ("vy", vy, vmax), ("vz", vz, vmax))):
+                return None
         self.accepted["LOCAL_POSITION_NED"] += 1
         return RawPosition(ms, (x, y, z), (vx, vy, vz))
 
