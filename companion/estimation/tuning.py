@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 
 from companion.estimation.chain_model import ChainModel, chain_model
 from companion.estimation.fixed_lag import FixedLagSmoother, _ChainBank
@@ -161,6 +160,8 @@ def match_process_noise(
     costs = [cost(g) for g in grid]
     i = int(np.argmin(costs))
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    import scipy.optimize  # here: the service imports this module but never tunes
+
     best = scipy.optimize.minimize_scalar(cost, bounds=(a, b), method="bounded",
                                           options={"xatol": 1e-4})
     if best.fun <= costs[i]:
