@@ -137,8 +137,8 @@ class Engine:
         self._last_raw_imu_us: int | None = None
         self._last_att_us: int | None = None
         self._last_pos_us: int | None = None
-        self._att_ms: int | None = None
-        self._pos_ms: int | None = None
+        # the last time_boot_ms of each state message (time_not_increasing)
+        self._last_ms: dict[str, int | None] = {"ATTITUDE": None, "LOCAL_POSITION_NED": None}
         self._stale = True
         self._stale_logged = False
         self._alert = Alert.NONE
@@ -239,45 +239,39 @@ class Engine:
             log.info("attitude and position fresh: settling")
 
     def _attitude(self, r: RawAttitude, rx_us: int) -> None:
-        ms = r.time_boot_ms
-        t_us = self.boot_map.observe_boot_to_imu_us(ms, rx_us)
-        if t_us is None:
-            self.decoder.counters["ATTITUDE.no_time_base"] += 1
-            return
-        if not self._time_plausible(t_us, rx_us):
-            self.decoder.reject("ATTITUDE.time_boot_ms")
-            self._bad_input(rx_us)
-            return
-        last = self._att_ms
-        if last is not None and ms <= last:
-            self.decoder.counters["ATTITUDE.time_not_increasing"] += 1
-            if last - ms > 1000:  # its clock restarted: follow it
-                self._att_ms = ms
-            return
-        self._att_ms = ms
-        self._last_att_us = t_us
-        self.pipeline.push_attitude(AttitudeSample(t_us, np.array(r.euler_rad)))
+        t_us = self._state_time_us("ATTITUDE", r.time_boot_ms, rx_us)
+        if t_us is not None:
+            self._last_att_us = t_us
+            self.pipeline.push_attitude(AttitudeSample(t_us, np.array(r.euler_rad)))
 
     def _position(self, r: RawPosition, rx_us: int) -> None:
-        ms = r.time_boot_ms
+        t_us = self._state_time_us("LOCAL_POSITION_NED", r.time_boot_ms, rx_us)
+        if t_us is not None:
+            self._last_pos_us = t_us
+            self.pipeline.push_position(PositionSample(t_us, np.array(r.pos_ned_m),
+                                                       np.array(r.vel_ned_mps)))
+
+    def _state_time_us(self, msg: str, ms: int, rx_us: int) -> int | None:
+        """``time_boot_ms`` of an ATTITUDE or LOCAL_POSITION_NED (``msg``) on the IMU time
+        base, or None when the reading is dropped (counted under ``msg``): no time base
+        yet, implausible (bad input), or not after that message's last time (a clock that
+        went back by more than 1 s restarted: followed from then on)."""
         t_us = self.boot_map.observe_boot_to_imu_us(ms, rx_us)
         if t_us is None:
-            self.decoder.counters["LOCAL_POSITION_NED.no_time_base"] += 1
-            return
+            self.decoder.counters[msg + ".no_time_base"] += 1
+            return None
         if not self._time_plausible(t_us, rx_us):
-            self.decoder.reject("LOCAL_POSITION_NED.time_boot_ms")
+            self.decoder.reject(msg + ".time_boot_ms")
             self._bad_input(rx_us)
-            return
-        last = self._pos_ms
+            return None
+        last = self._last_ms[msg]
         if last is not None and ms <= last:
-            self.decoder.counters["LOCAL_POSITION_NED.time_not_increasing"] += 1
+            self.decoder.counters[msg + ".time_not_increasing"] += 1
             if last - ms > 1000:
-                self._pos_ms = ms
-            return
-        self._pos_ms = ms
-        self._last_pos_us = t_us
-        self.pipeline.push_position(PositionSample(t_us, np.array(r.pos_ned_m),
-                                                   np.array(r.vel_ned_mps)))
+                self._last_ms[msg] = ms
+            return None
+        self._last_ms[msg] = ms
+        return t_us
 
     def _time_plausible(self, t_us: int, rx_us: int) -> bool:
         """An attitude/position time within [-stale_after_s, +max_gap_s] of the IMU clock
@@ -358,7 +352,7 @@ class Engine:
         self._last_collision_us = None
         if key != "stale":
             self.boot_map.reset()
-            self._att_ms = self._pos_ms = None
+            self._last_ms = dict.fromkeys(self._last_ms)
             self._last_att_us = self._last_pos_us = None
             self._stale = True
             self._stale_logged = True
