@@ -43,17 +43,23 @@ def read_records(path: Path) -> list[tuple[int, bytes]]:
 
 
 class DaemonProc:
-    """``companion run`` as a subprocess; stderr lines and sd_notify datagrams collected."""
+    """``companion run`` as a subprocess; stderr lines and sd_notify datagrams (raw bytes)
+    collected. ``watchdog_usec``: arm the sd_notify watchdog as systemd would."""
 
     def __init__(self, tmp: Path, config: Path, link: str, predictions: Path | None = None,
-                 preexec_fn=None, extra_args: list[str] | None = None) -> None:
+                 preexec_fn=None, extra_args: list[str] | None = None,
+                 watchdog_usec: int | None = None) -> None:
         self.notify_path = str(tmp / f"notify-{time.monotonic_ns()}.sock")
         self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self.notify.bind(self.notify_path)
         self.notify.settimeout(0.2)
-        self.datagrams: list[tuple[float, str]] = []
+        self.datagrams: list[tuple[float, bytes]] = []
         env = dict(os.environ, NOTIFY_SOCKET=self.notify_path)
-        env.pop("WATCHDOG_USEC", None)
+        if watchdog_usec is None:
+            env.pop("WATCHDOG_USEC", None)
+        else:
+            env["WATCHDOG_USEC"] = str(watchdog_usec)
+            env.pop("WATCHDOG_PID", None)
         cmd = [sys.executable, "-m", "companion.service.cli", "run", "--config", str(config),
                "--link", link]
         if predictions is not None:
@@ -62,8 +68,10 @@ class DaemonProc:
                                      stdout=subprocess.DEVNULL, text=True, env=env,
                                      preexec_fn=preexec_fn)
         self.stderr: list[str] = []
-        for target in (self._read_stderr, self._read_notify):
-            threading.Thread(target=target, daemon=True).start()
+        self._threads = [threading.Thread(target=t, daemon=True)
+                         for t in (self._read_stderr, self._read_notify)]
+        for t in self._threads:
+            t.start()
 
     def _read_stderr(self) -> None:
         for line in self.proc.stderr:
@@ -79,7 +87,7 @@ class DaemonProc:
                 continue
             except OSError:
                 return
-            self.datagrams.append((time.monotonic(), data.decode(errors="replace")))
+            self.datagrams.append((time.monotonic(), data))
 
     def wait_for(self, predicate, timeout_s: float = 15.0):
         deadline = time.monotonic() + timeout_s
@@ -95,11 +103,16 @@ class DaemonProc:
     def log_has(self, text: str) -> bool:
         return any(text in line for line in list(self.stderr))
 
+    def notified(self, prefix: bytes) -> list[bytes]:
+        """The datagrams with an assignment starting ``prefix`` (b"STATUS=", ...)."""
+        return [d for _, d in list(self.datagrams)
+                if d.startswith(prefix) or b"\n" + prefix in d]
+
     def statuses(self) -> list[str]:
-        return [d for _, d in list(self.datagrams) if "STATUS=" in d]
+        return [d.decode(errors="replace") for _, d in list(self.datagrams) if b"STATUS=" in d]
 
     def ready(self) -> bool:
-        return any("READY=1" in d for _, d in list(self.datagrams))
+        return any(b"READY=1" in d for _, d in list(self.datagrams))
 
     def stop(self, timeout_s: float = 5.0) -> int:
         if self.proc.poll() is None:
@@ -109,6 +122,8 @@ class DaemonProc:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             rc = self.proc.wait(5)
+        for t in self._threads:  # everything it wrote is collected
+            t.join(timeout=2)
         self.notify.close()
         return rc
 

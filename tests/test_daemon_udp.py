@@ -6,18 +6,17 @@ socket the test binds; SIGTERM and SIGHUP."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from robust_helpers import DaemonProc, free_port
 from test_link_synth import read_tlog_messages, write_turn_tlog
 
 from companion.link.mav import mavlink
@@ -28,76 +27,25 @@ ROOT = Path(__file__).resolve().parents[1]
 F16 = ROOT / "config" / "f16.yaml"
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Daemon:
-    """A running ``companion run`` with its stderr collected and its sd_notify socket."""
+class Daemon(DaemonProc):
+    """``DaemonProc`` on ``udpin:127.0.0.1:PORT`` with the sd_notify watchdog armed (1 s):
+    waits fail the test on a timeout, ``stop()`` sends SIGTERM and returns how long the
+    exit took."""
 
     def __init__(self, tmp: Path, config: Path, port: int, predictions: Path) -> None:
-        self.notify_path = str(tmp / "notify.sock")
-        self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.notify.bind(self.notify_path)
-        self.notify.settimeout(0.2)
-        self.datagrams: list[tuple[float, bytes]] = []
-        env = dict(os.environ, NOTIFY_SOCKET=self.notify_path, WATCHDOG_USEC="1000000")
-        env.pop("WATCHDOG_PID", None)
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "companion.service.cli", "run", "--config", str(config),
-             "--link", f"udpin:127.0.0.1:{port}", "--predictions", str(predictions)],
-            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
-        self.stderr: list[str] = []
-        self._threads = [threading.Thread(target=self._read_stderr, daemon=True),
-                         threading.Thread(target=self._read_notify, daemon=True)]
-        for t in self._threads:
-            t.start()
-
-    def _read_stderr(self) -> None:
-        for line in self.proc.stderr:
-            self.stderr.append(line.rstrip("\n"))
-
-    def _read_notify(self) -> None:
-        while True:
-            try:
-                data = self.notify.recv(4096)
-            except TimeoutError:
-                if self.proc.poll() is not None:
-                    return
-                continue
-            except OSError:
-                return
-            self.datagrams.append((time.monotonic(), data))
+        super().__init__(tmp, config, f"udpin:127.0.0.1:{port}", predictions,
+                         watchdog_usec=1_000_000)
 
     def wait_for(self, predicate, timeout_s: float = 15.0):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            found = predicate()
-            if found:
-                return found
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.02)
-        raise AssertionError("timed out; stderr:\n" + "\n".join(self.stderr))
-
-    def notified(self, prefix: bytes) -> list[bytes]:
-        return [d for _, d in self.datagrams if d.startswith(prefix) or b"\n" + prefix in d]
-
-    def log_has(self, text: str) -> bool:
-        return any(text in line for line in self.stderr)
+        found = super().wait_for(predicate, timeout_s)
+        if not found:
+            raise AssertionError("timed out; stderr:\n" + "\n".join(self.stderr))
+        return found
 
     def stop(self) -> float:
-        """SIGTERM; return the seconds until the process exited."""
         t = time.monotonic()
-        self.proc.send_signal(signal.SIGTERM)
-        self.proc.wait(timeout=10)
-        dt = time.monotonic() - t
-        for th in self._threads:
-            th.join(timeout=2)
-        self.notify.close()
-        return dt
+        super().stop(10.0)
+        return time.monotonic() - t
 
 
 def _send(log: Path, port: int, speed: float, record: Path | None = None,
@@ -117,7 +65,7 @@ def _send(log: Path, port: int, speed: float, record: Path | None = None,
 def test_live_udp_outputs_match_truth_and_replay_with_sd_notify(tmp_path: Path) -> None:
     log = tmp_path / "turn.tlog"
     truth = write_turn_tlog(log, duration_s=6.0, seed=21)
-    port = _free_udp_port()
+    port = free_port()
     live, replies = tmp_path / "live.jsonl", tmp_path / "replies.tlog"
     d = Daemon(tmp_path, F16, port, live)
     d.wait_for(lambda: d.notified(b"READY=1"))
@@ -181,7 +129,7 @@ def test_sighup_reloads_good_config_rejects_bad_and_sigterm_mid_stream(tmp_path:
     write_turn_tlog(log, duration_s=8.0, seed=22)
     cfg = tmp_path / "companion.yaml"
     _write_config(cfg, 20.0)
-    port = _free_udp_port()
+    port = free_port()
     live = tmp_path / "live.jsonl"
     d = Daemon(tmp_path, cfg, port, live)
     d.wait_for(lambda: d.notified(b"READY=1"))
@@ -218,7 +166,7 @@ def test_daemon_asks_a_slow_autopilot_for_its_streams(tmp_path: Path) -> None:
     """HIGHRES_IMU at 20 Hz instead of 200: once the vehicle's HEARTBEAT is heard, the
     daemon sends MAV_CMD_SET_MESSAGE_INTERVAL for HIGHRES_IMU, ATTITUDE and
     LOCAL_POSITION_NED to it."""
-    port = _free_udp_port()
+    port = free_port()
     d = Daemon(tmp_path, F16, port, tmp_path / "p.jsonl")
     d.wait_for(lambda: d.notified(b"READY=1"))
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -270,7 +218,7 @@ def test_terrain_alert_goes_out_as_statustext_and_collision(tmp_path: Path) -> N
     write_turn_tlog(log, duration_s=3.0, seed=23)  # origin 1500 m MSL, flying at z = 0
     cfg = tmp_path / "low.yaml"
     cfg.write_text(F16.read_text() + "\nterrain:\n  elevation_msl_m: 1480.0\n")
-    port = _free_udp_port()
+    port = free_port()
     live, replies = tmp_path / "live.jsonl", tmp_path / "replies.tlog"
     d = Daemon(tmp_path, cfg, port, live)
     d.wait_for(lambda: d.notified(b"READY=1"))

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from test_daemon_udp import Daemon, _free_udp_port, _send
+from robust_helpers import free_port
+from test_daemon_udp import Daemon, _send
 from test_link_synth import read_tlog_messages
 
 from companion.link.mav import mavlink
@@ -55,7 +56,7 @@ def test_pull_up_and_collision_come_back_over_udp_before_the_impact(dive: Path,
     impact_us = truth.impact_time_us
     assert impact_us is not None
     cfg = _config(tmp_path, grid)
-    port = _free_udp_port()
+    port = free_port()
     live, replies = tmp_path / "live.jsonl", tmp_path / "replies.tlog"
     d = Daemon(tmp_path, cfg, port, live)
     try:
@@ -119,7 +120,7 @@ def test_reload_keeps_the_origin_that_the_autopilot_sent_once(dive: Path, tmp_pa
             w.write(stamp, pkt)
     assert seen > 1
     cfg = _config(tmp_path, dive / f"{SCENARIO}.terrain.npz")
-    port = _free_udp_port()
+    port = free_port()
     live = tmp_path / "live.jsonl"
     d = Daemon(tmp_path, cfg, port, live)
     try:
