@@ -14,7 +14,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from test_daemon_udp import _free_udp_port
+from robust_helpers import free_port
 from test_link_synth import read_tlog_messages, write_turn_tlog
 
 MAVPROXY = os.environ.get("COMPANION_MAVPROXY") or shutil.which("mavproxy.py")
@@ -27,7 +27,7 @@ pytestmark = [pytest.mark.slow,
 def test_mavproxy_shows_our_statustext_and_logs_our_waypoints(tmp_path: Path) -> None:
     log = tmp_path / "turn.tlog"
     write_turn_tlog(log, duration_s=4.0, seed=31)
-    p_companion, p_gcs = _free_udp_port(), _free_udp_port()
+    p_companion, p_gcs = free_port(), free_port()
     daemon = subprocess.Popen(
         [sys.executable, "-m", "companion.service.cli", "run", "--config",
          str(ROOT / "config" / "f16.yaml"), "--link", f"udpin:127.0.0.1:{p_companion}"],
