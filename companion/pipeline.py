@@ -72,6 +72,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -265,7 +266,7 @@ class Pipeline:
         self._gyro = GyroIntrinsics(hx, sig_a, math.sqrt(sig_g[0, 0]), math.sqrt(sig_g[1, 1]),
                                     lever) if self._gyro_mode else None
         # gyro mode: the far path in two parts, the output horizons first, then (with GPWS)
-        # the rest of the grid from the running sum (send_first sends in between)
+        # the rest of the grid (send_first sends in between)
         self._turns = SplitTurns(self._gyro.grid, nh) if self._gyro is not None else None
         # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
         self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
@@ -295,7 +296,7 @@ class Pipeline:
         # live: an OK prediction comes back with the trajectory only; finish() adds the
         # rest after it is sent (the same final numbers)
         self.send_first = False
-        self._rest: tuple | None = None
+        self._rest: _Rest | None = None
         ro = np.full((h.size, 3), np.nan)
         ro.setflags(write=False)
         cones_ro = self._nan_cones.copy()
@@ -610,9 +611,9 @@ class Pipeline:
             pred_vel = blend[1]
             pred_vel *= speed
             d_ser = ser[0]
-            # the averaged helix (only logged) and the far path's rest
-            helix = (k1h, k2h, fh.status is FrenetStatus.STRAIGHT, s_near, fh)
-            far = (k1, k2, dk1, speed, F)
+            helix_ned_m = path_ned_m = None
+            avg_helix = (k1h, k2h, fh.status is FrenetStatus.STRAIGHT, s_near, fh)
+            far_series = (k1, k2, dk1, speed, F)
         else:
             s = speed * self._hx
             Fh = F if fh is fs else np.array((fh.t, fh.n, fh.b))
@@ -641,29 +642,30 @@ class Pipeline:
             d_all = kw * d_hel + (1.0 - kw) * d_ser  # output horizons, then the GPWS grid
             d_ned = d_all[:nh]
             pred_vel = speed * (kw * (hel_t[:nh] @ Fh) + (1.0 - kw) * (ser_t[:nh] @ F))
-            helix = d_hel[:nh]
-            far = d_all[nh:]
+            helix_ned_m, path_ned_m = d_hel[:nh], d_all[nh:]
+            avg_helix = far_series = None
         head = dict(
             status=Status.OK, t0_us=t0_us, t_us=t_us, horizons_s=self._horizons,
             pos_ned_m=pos0, vel_ned_mps=vel, pred_ned_m=d_ned + pos0,
             pred_vel_ned_mps=pred_vel, k1_per_m=k1h, k2_per_m=k2h, dk1_ds_per_m2=dk1, kw=kw,
             jerk_mps3=jerk, straight=straight)
-        rest = (t0_us, pos0, vel, a_n, (roll, pitch, yaw), R, kw, psi_dot, d_ned, d_ser,
-                helix, far)
+        rest = _Rest(t0_us, pos0, vel, a_n, (roll, pitch, yaw), R, kw, psi_dot, d_ned, d_ser,
+                     helix_ned_m, avg_helix, path_ned_m, far_series)
         if self.send_first:
             self._rest = rest
             return Prediction(**head, **self._placeholders,
                               alert=Alert.NONE if self._gp is None else self._gp.alert)
         return Prediction(**head, **self._rest_fields(rest))
 
-    def _rest_fields(self, rest: tuple) -> dict:
+    def _rest_fields(self, rest: _Rest) -> dict:
         """The Prediction fields the trajectory message does not carry: the logged helix,
         series, cockpit view, baselines and cones, and the ground-proximity check on the
-        rest of the path (the far path's running sum goes on from the output horizons)."""
-        t0_us, pos0, vel, a_n, euler, R, kw, psi_dot, d_ned, d_ser, helix, far = rest
+        rest of the path (gyro mode: the settling path's GPWS columns, ``SplitTurns.far``)."""
+        t0_us, pos0, vel, a_n, euler, R, kw, psi_dot, d_ned, d_ser = rest[:10]
         h, nh = self._horizons, self._nh
-        if isinstance(helix, tuple):  # gyro mode: the averaged Frenet helix
-            k1h, k2h, flat, s_near, fh = helix
+        helix = rest.helix_ned_m
+        if rest.avg_helix is not None:  # gyro mode: the averaged Frenet helix
+            k1h, k2h, flat, s_near, fh = rest.avg_helix
             hel = self._hel[:nh]
             if flat:
                 hel[:] = 0.0
@@ -685,11 +687,11 @@ class Pipeline:
                 "circular": circular_continuation(self._zero3, vel, psi_dot, h) + pos0},
         }
         if self._gp is not None:
-            if isinstance(far, tuple):
+            if rest.far_series is not None:
                 # the blend on the GPWS grid: the settling turn's rest, and the series
                 # (Eq. 6 with s = |V| h, a cubic in h) weighted (1 - K_W) fade(h) as
                 # (fade h, fade h^2, fade h^3) @ coefficients @ frame
-                k1, k2, dk1, speed, F = far
+                k1, k2, dk1, speed, F = rest.far_series
                 c1 = (1.0 - kw) * speed
                 c2 = c1 * speed
                 c3 = c2 * speed / 6.0
@@ -699,12 +701,35 @@ class Pipeline:
                 path *= 1.0 - (1.0 - kw) * self._series_fade[nh:]
                 path += self._fade_powers_far @ (coef @ F)
             else:
-                path = far.copy()
+                path = rest.path_ned_m.copy()
             path += pos0
             r = self._gp.assess(t0_us, pos0.copy(), vel.copy(), a_arr, np.array(euler),
                                 self._path_t, path, kw, self._terrain)
             fields["alert"], fields["gpws"] = r.alert, r.log_fields()
         return fields
+
+
+class _Rest(NamedTuple):
+    """What ``_rest_fields`` needs of a prediction after its trajectory: the state, the
+    near displacements and series (NED, from the position at t0), and either the helix
+    and the GPWS path already evaluated (paper mode, straight flight) or what the gyro
+    mode evaluates then (the averaged helix's k1, k2, straight flag, arc lengths and
+    Frenet state; the series' k1, k2, dk1/ds, speed and frame for the GPWS grid)."""
+
+    t0_us: int
+    pos0_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    acc_ned_mps2: tuple[float, float, float]
+    euler_rad: tuple[float, float, float]
+    R_ned_from_body: tuple[float, ...]
+    kw: float
+    turn_rate_radps: float
+    d_ned_m: np.ndarray
+    d_series_ned_m: np.ndarray
+    helix_ned_m: np.ndarray | None
+    avg_helix: tuple | None
+    path_ned_m: np.ndarray | None
+    far_series: tuple | None
 
 
 def _rot(R: tuple[float, ...], x: tuple[float, float, float] | list[float]

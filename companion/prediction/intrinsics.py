@@ -211,27 +211,23 @@ class HorizonGrid:
         self.path_lag_s = float(path_lag_s)
         self.lag_factor = path_lag_s * -np.expm1(-tau / path_lag_s)
         self.basis = np.stack([np.ones_like(tau), tau, self.lag_factor,
-                               self._trend_factor(TREND_S)])
+                               self.trend_factor(TREND_S)])
         g = tau.size
         # scratch (up to 2 turns): chi and gamma rows, their cos and sin, the tangents
         self._ang = np.empty((4, g))
         self._cs = np.empty((2, 4, g))
         self._tan = np.empty((3, 2, g))
 
-    def _trend_factor(self, trend_s: float, a: int = 0, b: int | None = None) -> np.ndarray:
+    def trend_factor(self, trend_s: float, a: int = 0, b: int | None = None) -> np.ndarray:
+        """Grid columns [a, b) of the integral over [0, tau] of T_r (1 - e^(-t/T_r)) dt,
+        T_r (tau - T_r (1 - e^(-tau/T_r))), as a new array (``basis`` row 3 holds it for
+        ``TREND_S``)."""
         t = self.tau_s[a:b]
         e = np.expm1(t / -trend_s)
         e *= trend_s
         e += t
         e *= trend_s
         return e
-
-    def trend_factor(self, trend_s: float, a: int = 0, b: int | None = None) -> np.ndarray:
-        """Grid columns [a, b) of the integral over [0, tau] of T_r (1 - e^(-t/T_r)) dt:
-        T_r (tau - T_r (1 - e^(-tau/T_r)))."""
-        if trend_s == TREND_S:
-            return self.basis[3, a:b]
-        return self._trend_factor(trend_s, a, b)
 
 
 def settling_turn(grid: HorizonGrid, vel_ned_mps, track_rate_path: float,
@@ -316,7 +312,7 @@ class _SettlingPath:
         ang = grid._ang[:2 * k, a:b]  # chi rows, then gamma rows
         np.matmul(self.coef, grid.basis[:, a:b], out=ang)
         for i, ta, ts in self.trends:
-            tf = grid._trend_factor(ts, a, b)  # (a new array)
+            tf = grid.trend_factor(ts, a, b)
             tf *= ta
             ang[i] += tf
         cs = grid._cs[:, :2 * k, a:b]
@@ -502,11 +498,13 @@ class GyroIntrinsics:
 
 
 class SplitTurns:
-    """``settling_path`` in two parts, the same numbers to the bit: ``near()`` fills the
-    grid up to the last of the first ``n_near`` horizons and gives their rows, ``far()``
-    fills the rest of the grid and gives the other rows. So the output horizons can be
-    sent before the long ground-proximity grid is computed. The grid's scratch is
-    shared: ``far()`` belongs to the latest ``near()`` only."""
+    """``settling_path`` in two parts: ``near()`` fills the grid up to the last of the
+    first ``n_near`` horizons and gives their rows, ``far()`` fills the rest of the grid
+    and gives the other rows. So the output horizons can be sent before the long
+    ground-proximity grid is computed. The numbers are the one-pass path's to rounding
+    (the near rows' integrals stop at the near columns), and the same for any caller
+    that splits the same way. The grid's scratch is shared: ``far()`` belongs to the
+    latest ``near()`` only."""
 
     def __init__(self, grid: HorizonGrid, n_near: int) -> None:
         if not 1 <= n_near <= grid.index.size:
