@@ -134,3 +134,14 @@ def test_every_packet_takes_the_next_sequence_number() -> None:
               lambda: enc.request_message(1, 1, 49)]
     seqs = [_parse(makers[i % len(makers)]()).get_seq() for i in range(300)]
     assert seqs == [i % 256 for i in range(300)]
+
+
+def test_the_trajectory_packet_is_told_from_the_others() -> None:
+    from companion.link.encode import is_trajectory
+
+    enc = Encoder(1, 191)
+    assert is_trajectory(enc.trajectory(_prediction()))
+    assert is_trajectory(enc.trajectory(_prediction(Status.SETTLING)))
+    assert not is_trajectory(enc.heartbeat(STATE_ACTIVE))
+    assert not is_trajectory(enc.statustext(SEVERITY[Alert.WARNING], "PULL UP"))
+    assert not is_trajectory(b"\xfd\x01") and not is_trajectory(b"")

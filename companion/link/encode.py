@@ -54,6 +54,13 @@ _CRC = struct.Struct("<H")
 _BYTES = [bytes((b,)) for b in range(256)]
 
 
+def is_trajectory(packet: bytes) -> bool:
+    """True for a MAVLink 2 packet of the message that carries our predicted path (so a
+    caller can tell it from the others without knowing which message that is)."""
+    return (len(packet) > 9 and packet[0] == 0xFD
+            and packet[7] | packet[8] << 8 | packet[9] << 16 == _TRAJ_ID)
+
+
 class Encoder:
     """Packs our messages as system ``system_id``, component ``component_id``
     (MAV_COMP_ID_ONBOARD_COMPUTER by default); one sequence counter for all, advanced

@@ -23,6 +23,7 @@ import socket
 import sys
 import time
 
+from companion.link.encode import is_trajectory
 from companion.service.config import Config, ConfigError, load_config
 from companion.service.engine import Engine
 from companion.service.logsetup import setup_logging
@@ -35,7 +36,6 @@ REQUEST_EVERY_S = 5.0
 GC_YOUNG_OBJECTS = 700  # collect once this many container objects were allocated (Python's
 # own default threshold), but only after an output is finished, never before it is sent
 LATENCY_WINDOW = 1000  # receive -> trajectory sent latencies kept for the status (~50 s)
-MSG_TRAJECTORY = 332  # TRAJECTORY_REPRESENTATION_WAYPOINTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -119,8 +119,7 @@ class Daemon:
 
     def _send_now(self, pkt: bytes) -> None:
         self.link.write(pkt)
-        if len(pkt) > 9 and pkt[0] == 0xFD and pkt[7] | pkt[8] << 8 | pkt[9] << 16 == \
-                MSG_TRAJECTORY:
+        if is_trajectory(pkt):
             self._latency_ns.append(time.perf_counter_ns() - self._rx_ns)
 
     def latency_ms(self) -> tuple[float, float] | None:
