@@ -36,10 +36,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import psutil  # noqa: E402
+from robust_helpers import free_port  # noqa: E402
 from test_link_synth import write_turn_tlog  # noqa: E402
 
 from companion.link.decode import MSG_HIGHRES_IMU, FrameCounters, StreamFramer, iter_tlog  # noqa: E402
 from companion.link.mav import mavlink  # noqa: E402
+from sitl_replay.tlog import packet_msgid, read_tlog  # noqa: E402
 
 
 def _spread(xs: list[float]) -> dict:
@@ -218,24 +220,8 @@ def bench_jitter(config_path: Path, duration_s: float = 20.0) -> list[dict]:
 
 
 def _records(path: Path) -> list[tuple[int, bytes, int]]:
-    data = path.read_bytes()
-    out = []
-    i = 0
-    while i + 9 <= len(data):
-        stamp = int.from_bytes(data[i:i + 8], "big")
-        plen = data[i + 9]
-        n = 12 + plen + (13 if data[i + 10] & 1 else 0)
-        pkt = data[i + 8:i + 8 + n]
-        msgid = pkt[7] | (pkt[8] << 8) | (pkt[9] << 16)
-        out.append((stamp, pkt, msgid))
-        i += 8 + n
-    return out
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """(unix µs, packet, msgid) of every tlog record, by sitl_replay's reader."""
+    return [(stamp, bytes(pkt), packet_msgid(pkt)) for stamp, pkt in read_tlog(path)]
 
 
 # The machine's floor for bench_live: a Python process that only answers every 10th
@@ -262,7 +248,7 @@ while True:
 def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
     """Real-time stream to a daemon subprocess; latency IMU in -> waypoints out.
     ``config_path`` None: the trivial responder instead (the floor of this harness)."""
-    port = _free_port()
+    port = free_port()
     cmd = [sys.executable, "-c", _RESPONDER, str(port)] if config_path is None else [
         sys.executable, "-m", "companion.service.cli", "run", "--config", str(config_path),
         "--link", f"udpin:127.0.0.1:{port}"]
@@ -271,7 +257,7 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setblocking(False)
     time.sleep(1.5)  # imports
-    records = [r for r in _records(path)]
+    records = _records(path)
     s0 = records[0][0]
     latencies: list[float] = []
     framer = StreamFramer()
