@@ -36,18 +36,20 @@ class ImuSample(NamedTuple):
 
 
 class AttitudeSample(NamedTuple):
-    """Attitude as 3-2-1 Euler angles (roll, pitch, yaw) in rad, NED to body."""
+    """Attitude as 3-2-1 Euler angles (roll, pitch, yaw) in rad, NED to body (a (3,)
+    array or a float triple, as for ImuSample)."""
 
     time_us: int
-    euler_rad: np.ndarray  # (3,) roll, pitch, yaw
+    euler_rad: np.ndarray | tuple[float, float, float]  # (3,) roll, pitch, yaw
 
 
 class PositionSample(NamedTuple):
-    """c.g. position and velocity in the local NED frame (LOCAL_POSITION_NED)."""
+    """c.g. position and velocity in the local NED frame (LOCAL_POSITION_NED; arrays or
+    float triples)."""
 
     time_us: int
-    pos_ned_m: np.ndarray  # (3,)
-    vel_ned_mps: np.ndarray  # (3,)
+    pos_ned_m: np.ndarray | tuple[float, float, float]  # (3,)
+    vel_ned_mps: np.ndarray | tuple[float, float, float]  # (3,)
 
 
 class Status(enum.Enum):

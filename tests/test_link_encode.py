@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
+import pytest
 
-from companion.link.encode import SEVERITY, STATE_ACTIVE, Encoder
+from companion.link.encode import SEVERITY, STATE_ACTIVE, Encoder, trajectory_points
 from companion.link.mav import mavlink
 from companion.samples import Alert, Prediction, Status
 
@@ -118,8 +120,23 @@ def test_trajectory_packet_is_byte_for_byte_what_pymavlink_packs() -> None:
         for n in (0, 1, 3, 5, 7):
             for status in (Status.OK, Status.SETTLING):
                 p = _with_values(_prediction(status, n=n), rng)
-                expected = enc._trajectory_message(p).pack(enc._mav)
-                assert enc.trajectory(p) == expected, (sysid, n, status)
+                points = (p.pred_ned_m.tolist()[:5], p.pred_vel_ned_mps.tolist()[:5]) \
+                    if status is Status.OK else None
+                expected = enc._trajectory_message(p, points).pack(enc._mav)
+                assert enc.trajectory(p, points) == expected, (sysid, n, status)
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf, 1e35, -4e38])
+def test_points_the_message_cannot_carry_are_refused(value: float) -> None:
+    p = _prediction(Status.OK, n=3)
+    pos = p.pred_ned_m.copy()
+    pos[1, 2] = value
+    p = dataclasses.replace(p, pred_ned_m=pos)
+    assert trajectory_points(p) is None
+    with pytest.raises(ValueError, match="cannot be carried"):
+        Encoder(1).trajectory(p)
+    ok = dataclasses.replace(p, pred_ned_m=np.full((3, 3), 3e6))
+    assert trajectory_points(ok) is not None
 
 
 def test_every_packet_takes_the_next_sequence_number() -> None:

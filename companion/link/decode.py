@@ -63,6 +63,12 @@ def _crc_with_extra(buf: bytes, start: int, end: int, extra: int) -> int:
 
 _crc16 = _fast_crc if _fast_crc is not None else crc16_mcrf4xx  # (data, crc) -> crc
 
+
+def packet_crc(data: bytes, crc_extra: int) -> int:
+    """MAVLink's checksum of a packet's ``data`` (header after the magic byte, payload)
+    followed by the message's CRC_EXTRA byte, in one pass."""
+    return _crc16(data + _BYTE[crc_extra], 0xFFFF)
+
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 MSG_HIGHRES_IMU = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
 MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE

@@ -17,12 +17,11 @@ go out as MAV_SEVERITY_INFO: listed, not spoken.
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 
-import numpy as np
-
-from companion.link.decode import crc16_mcrf4xx
+from companion.link.decode import packet_crc
 from companion.link.mav import mavlink
 from companion.samples import Alert, Prediction, Status
 
@@ -48,10 +47,11 @@ _TRAJ_PAYLOAD = _TRAJ.unpacker  # wire order: time_usec, 11 float[5] (pos_x .. v
 _NAN5 = (NAN,) * MAX_WAYPOINTS
 _NAN15 = (NAN,) * (3 * MAX_WAYPOINTS)
 _NO_COMMAND = (UINT16_MAX,) * MAX_WAYPOINTS
+_NO_COLUMNS = ((), (), ())
 _NOT_VALID = (NAN,) * (11 * MAX_WAYPOINTS) + _NO_COMMAND + (0,)
 _HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, len, flags x2, seq, sys, comp, id
 _CRC = struct.Struct("<H")
-_BYTES = [bytes((b,)) for b in range(256)]
+MAX_CARRIED = 1e30  # m, m/s: the path's norm stays well below float32's 3.4e38
 
 
 def is_trajectory(packet: bytes) -> bool:
@@ -59,6 +59,19 @@ def is_trajectory(packet: bytes) -> bool:
     caller can tell it from the others without knowing which message that is)."""
     return (len(packet) > 9 and packet[0] == 0xFD
             and packet[7] | packet[8] << 8 | packet[9] << 16 == _TRAJ_ID)
+
+
+def trajectory_points(pred: Prediction) -> tuple[list, list] | None:
+    """The points the trajectory message carries for an OK ``pred``: its first (up to 5)
+    positions and velocities as lists of float triples; None when the message cannot
+    carry them (a value not finite, or their Euclidean norm not below ``MAX_CARRIED``, so
+    that each fits a float32 with room to spare). Plain floats: this runs before every
+    send."""
+    pos = pred.pred_ned_m.tolist()[:MAX_WAYPOINTS]
+    vel = pred.pred_vel_ned_mps.tolist()[:MAX_WAYPOINTS]
+    if not math.hypot(*itertools.chain(*pos, *vel)) < MAX_CARRIED:
+        return None
+    return pos, vel
 
 
 class Encoder:
@@ -93,23 +106,30 @@ class Encoder:
             sg.sign_outgoing = True
         self._nan5 = [NAN] * MAX_WAYPOINTS
 
-    def trajectory(self, pred: Prediction) -> bytes:
-        """TRAJECTORY_REPRESENTATION_WAYPOINTS of the blended prediction (NED, m, m/s)."""
-        if self._mav.signing.sign_outgoing:
-            return self._pack(self._trajectory_message(pred))
+    def trajectory(self, pred: Prediction, points: tuple[list, list] | None = None) -> bytes:
+        """TRAJECTORY_REPRESENTATION_WAYPOINTS of the blended prediction (NED, m, m/s);
+        ``points``: its ``trajectory_points`` when the caller has them (an OK prediction
+        whose points cannot be carried must not come here)."""
         if pred.status is not Status.OK:
+            if self._mav.signing.sign_outgoing:
+                return self._pack(self._trajectory_message(pred, None))
             return self._packet(_TRAJ_ID, _TRAJ_CRC_EXTRA,
                                 _TRAJ_PAYLOAD.pack(int(pred.t0_us), *_NOT_VALID))
-        pos = np.asarray(pred.pred_ned_m)[:MAX_WAYPOINTS].tolist()
-        vel = np.asarray(pred.pred_vel_ned_mps)[:MAX_WAYPOINTS].tolist()
+        if points is None:
+            points = trajectory_points(pred)
+            if points is None:
+                raise ValueError("trajectory: the prediction's points cannot be carried")
+        if self._mav.signing.sign_outgoing:
+            return self._pack(self._trajectory_message(pred, points))
+        pos, vel = points
         n = len(pos)
+        px, py, pz = zip(*pos, strict=True) if n else _NO_COLUMNS
+        vx, vy, vz = zip(*vel, strict=True) if n else _NO_COLUMNS
         pad = _NAN5[n:]
         return self._packet(_TRAJ_ID, _TRAJ_CRC_EXTRA, _TRAJ_PAYLOAD.pack(
-            int(pred.t0_us),
-            *[p[0] for p in pos], *pad, *[p[1] for p in pos], *pad, *[p[2] for p in pos], *pad,
-            *[v[0] for v in vel], *pad, *[v[1] for v in vel], *pad, *[v[2] for v in vel], *pad,
+            int(pred.t0_us), *px, *pad, *py, *pad, *pz, *pad, *vx, *pad, *vy, *pad, *vz, *pad,
             *_NAN15,  # acceleration
-            *[math.atan2(v[1], v[0]) for v in vel], *pad,  # course over ground
+            *map(math.atan2, vy, vx), *pad,  # course over ground
             *_NAN5, *_NO_COMMAND, n))
 
     def _packet(self, msgid: int, crc_extra: int, payload: bytes) -> bytes:
@@ -119,7 +139,7 @@ class Encoder:
         mav = self._mav
         header = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem,
                               mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
-        crc = crc16_mcrf4xx(_BYTES[crc_extra], crc16_mcrf4xx(header[1:] + payload))
+        crc = packet_crc(header[1:] + payload, crc_extra)
         mav.seq = (mav.seq + 1) & 0xFF
         return header + payload + _CRC.pack(crc)
 
@@ -130,20 +150,19 @@ class Encoder:
         mav.seq = (mav.seq + 1) & 0xFF
         return pkt
 
-    def _trajectory_message(self, pred: Prediction):
+    def _trajectory_message(self, pred: Prediction, points: tuple[list, list] | None):
         """The pymavlink message of ``trajectory`` (the signed path packs it)."""
         nan5 = self._nan5
-        if pred.status is not Status.OK:
+        if points is None:
             return mavlink.MAVLink_trajectory_representation_waypoints_message(
                 int(pred.t0_us), 0, nan5, nan5, nan5, nan5, nan5, nan5, nan5, nan5, nan5,
                 nan5, nan5, [UINT16_MAX] * MAX_WAYPOINTS)
-        pos = np.asarray(pred.pred_ned_m)[:MAX_WAYPOINTS]
-        vel = np.asarray(pred.pred_vel_ned_mps)[:MAX_WAYPOINTS]
-        n = pos.shape[0]
+        pos, vel = points
+        n = len(pos)
         pad = [NAN] * (MAX_WAYPOINTS - n)
-        cols = [pos[:, 0].tolist() + pad, pos[:, 1].tolist() + pad, pos[:, 2].tolist() + pad,
-                vel[:, 0].tolist() + pad, vel[:, 1].tolist() + pad, vel[:, 2].tolist() + pad]
-        yaw = [math.atan2(v[1], v[0]) for v in vel.tolist()] + pad  # course over ground
+        cols = [list(c) + pad for c in (*(zip(*pos, strict=True) if n else _NO_COLUMNS),
+                                        *(zip(*vel, strict=True) if n else _NO_COLUMNS))]
+        yaw = [math.atan2(v[1], v[0]) for v in vel] + pad  # course over ground
         return mavlink.MAVLink_trajectory_representation_waypoints_message(
             int(pred.t0_us), n, *cols, nan5, nan5, nan5, yaw, nan5,
             [UINT16_MAX] * MAX_WAYPOINTS)

@@ -17,8 +17,6 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
 from companion.link.decode import (
     MSG_ATTITUDE,
     MSG_ATTITUDE_QUATERNION,
@@ -41,6 +39,7 @@ from companion.link.encode import (
     STATE_CRITICAL,
     STATE_STANDBY,
     Encoder,
+    trajectory_points,
 )
 from companion.link.timebase import BootClockMap, ClockEvent, ImuClock
 from companion.samples import Alert, AttitudeSample, ImuSample, PositionSample, Status
@@ -51,13 +50,6 @@ log = logging.getLogger("companion")
 
 _COLLISION_INTERVAL_US = 1_000_000
 _DEGRADED_HOLD_US = 500_000  # bad input this recent keeps the state degraded
-_MAX_SENDABLE = 1e30  # m, m/s: magnitudes well below float32's 3.4e38
-
-
-def _largest(*arrays: np.ndarray) -> float:
-    """max |x| over the 1-d ``arrays`` (NaN if any is NaN), in three numpy calls (by the
-    ufuncs themselves: ndarray.max goes through a Python wrapper)."""
-    return float(np.maximum.reduce(np.abs(np.concatenate(arrays))))
 _CLOCK_OK = ClockEvent.OK
 
 
@@ -242,14 +234,13 @@ class Engine:
         t_us = self._state_time_us("ATTITUDE", r.time_boot_ms, rx_us)
         if t_us is not None:
             self._last_att_us = t_us
-            self.pipeline.push_attitude(AttitudeSample(t_us, np.array(r.euler_rad)))
+            self.pipeline.push_attitude(AttitudeSample(t_us, r.euler_rad))
 
     def _position(self, r: RawPosition, rx_us: int) -> None:
         t_us = self._state_time_us("LOCAL_POSITION_NED", r.time_boot_ms, rx_us)
         if t_us is not None:
             self._last_pos_us = t_us
-            self.pipeline.push_position(PositionSample(t_us, np.array(r.pos_ned_m),
-                                                       np.array(r.vel_ned_mps)))
+            self.pipeline.push_position(PositionSample(t_us, r.pos_ned_m, r.vel_ned_mps))
 
     def _state_time_us(self, msg: str, ms: int, rx_us: int) -> int | None:
         """``time_boot_ms`` of an ATTITUDE or LOCAL_POSITION_NED (``msg``) on the IMU time
@@ -376,14 +367,15 @@ class Engine:
 
     def _emit_trajectory(self, pred):
         """Checks, status bookkeeping and the trajectory packet; returns the prediction
-        as sent (BAD_INPUT in place of a non-finite or absurdly large one)."""
-        if pred.status is Status.OK and not _largest(
-                pred.pred_ned_m.ravel(), pred.pred_vel_ned_mps.ravel(), pred.pos_ned_m,
-                pred.vel_ned_mps) < _MAX_SENDABLE:
-            # defence in depth: the core must not do this, but never send a NaN path (nor
-            # one beyond float32, which the packet cannot carry)
-            self.decoder.counters["prediction.non_finite"] += 1
-            pred = dataclasses.replace(pred, status=Status.BAD_INPUT, alert=self._alert)
+        as sent (BAD_INPUT in place of one whose points the message cannot carry)."""
+        points = None
+        if pred.status is Status.OK:
+            points = trajectory_points(pred)
+            if points is None:
+                # defence in depth: the core must not do this, but never send a NaN path (nor
+                # one beyond float32, which the packet cannot carry)
+                self.decoder.counters["prediction.non_finite"] += 1
+                pred = dataclasses.replace(pred, status=Status.BAD_INPUT, alert=self._alert)
         self.predictions += 1
         status = pred.status
         if status is not self.last_status:
@@ -394,7 +386,7 @@ class Engine:
             self.last_status = status
         self.statuses[status.value] += 1
         if self.outputs:
-            self.out.append(self.encoder.trajectory(pred))
+            self.out.append(self.encoder.trajectory(pred, points))
         return pred
 
     def _emit_alerts(self, pred) -> None:
