@@ -179,6 +179,24 @@ def test_sensor_smoother_streaming_equals_batch_and_the_single_smoothers() -> No
     assert np.max(np.abs(fg.smooth(gyr) - gyr_b)) <= 1e-12 * np.max(np.abs(gyr_b))
 
 
+@pytest.mark.parametrize("lag", [None, 0])
+def test_estimate_rows_are_the_estimate_as_floats(lag: int | None) -> None:
+    """The lists the pipeline reads are the arrays ``estimate`` returns, to the bit, the
+    shorter (accelerometer) order zero-padded; None before the lag."""
+    ss = SensorSmoother(SmootherParams(accel_q=1.5e5, gyro_q=1.25e5, lag_samples=lag))
+    rng = np.random.default_rng(41)
+    for k in range(3 * max(ss.lag, 1) + 5):
+        ss.update(tuple(rng.normal(0.0, 1.0, 3).tolist()), tuple(rng.normal(0.0, 0.1, 3).tolist()))
+        rows, est = ss.estimate_rows(), ss.estimate()
+        if est is None:
+            assert rows is None and k < ss.lag
+            continue
+        acc, gyr = est
+        assert np.array_equal(np.array(rows)[:3, :acc.shape[1]], acc)
+        assert np.array_equal(np.array(rows)[3:, :gyr.shape[1]], gyr)
+        assert all(len(r) == max(acc.shape[1], gyr.shape[1]) for r in rows)
+
+
 @pytest.mark.parametrize(("order_m", "q", "sigma_v"), [*MODELS, (3, 5e4, GYRO_SIGMA)])
 def test_lag_is_the_papers_rule_on_the_dominant_eigenvalue(
     order_m: int, q: float, sigma_v: float

@@ -161,6 +161,19 @@ class _ChainBank:
         np.add(self._est2, self._xf_slots[(k + 1) % (L + 1)], out=self._est2)
         return self._est2.copy()
 
+    def estimate_rows(self) -> list[list[float]] | None:
+        """``estimate`` as nested lists of floats (channel, derivative order): one
+        conversion for a caller that goes on in plain floats."""
+        k = self._k - 1
+        L = self._L
+        if k < L:
+            return None
+        if L == 0:
+            return self._xf_slots[k % (L + 1)].tolist()
+        np.matmul(self._windows[k % L], self._G, out=self._est)
+        np.add(self._est2, self._xf_slots[(k + 1) % (L + 1)], out=self._est2)
+        return self._est2.tolist()
+
     def update(self, y: np.ndarray) -> None:
         """One sample y (n,) of every channel: the filter step only (see ``estimate``)."""
         k = self._k
@@ -387,6 +400,12 @@ class SensorSmoother:
         if est is None:
             return None
         return est[:3, : self._na], est[3:, : self._ng]
+
+    def estimate_rows(self) -> list[list[float]] | None:
+        """``estimate`` as six lists of floats (accelerometer x, y, z, then gyro x, y, z),
+        each the signal and its derivatives (zero-padded to the longer of the two
+        orders); None before L samples."""
+        return self._bank.estimate_rows()
 
     def smooth(
         self, accel_body_mps2: np.ndarray, gyro_body_radps: np.ndarray
