@@ -93,7 +93,7 @@ from companion.prediction.intrinsics import (
 from companion.prediction.series import (
     series_frenet,
     series_frenet_tangent,
-    series_frenet_with_tangent,
+    series_ned_floats,
 )
 from companion.samples import (
     Alert,
@@ -125,12 +125,15 @@ def _finite6(a, b) -> bool:
 
 
 class _Ring:
-    """Fixed-size ring of time-stamped 3- or 6-vectors (attitude, or position + velocity)."""
+    """Fixed-size ring of time-stamped 3- or 6-vectors (attitude, or position + velocity),
+    in plain lists of ints and float tuples: read a few values per output, where numpy
+    scalar indexing would cost more than the arithmetic."""
 
     def __init__(self, width: int, epoch_jump_us: int, capacity: int = RING_CAPACITY) -> None:
         self.epoch_jump_us = epoch_jump_us
-        self.times = np.zeros(capacity, dtype=np.int64)
-        self.values = np.zeros((capacity, width))
+        self.width = width
+        self.times = [0] * capacity
+        self.values: list[tuple[float, ...]] = [(0.0,) * width] * capacity
         self.capacity = capacity
         self.count = 0
         self.head = -1  # index of the newest sample
@@ -140,10 +143,10 @@ class _Ring:
         self.count = 0
         self.head = -1
 
-    def push(self, time_us: int, *parts: np.ndarray) -> bool:
+    def push(self, time_us: int, *parts) -> bool:
         """Append a sample newer than the newest; an older one is dropped, an equal one
         replaces it, and one older by more than ``epoch_jump_us`` (a reboot, a new
-        log) starts the ring afresh."""
+        log) starts the ring afresh. ``parts``: 3-vectors (arrays or float triples)."""
         if self.count and time_us < self.newest_us - self.epoch_jump_us:
             self.clear()
         if self.count and time_us <= self.newest_us:
@@ -156,11 +159,10 @@ class _Ring:
             self.head = i
             self.count = min(self.count + 1, self.capacity)
         self.times[i] = time_us
-        j = 0
-        row = self.values[i]
+        row: list[float] = []
         for p in parts:
-            row[j:j + 3] = p
-            j += 3
+            row += (float(p[0]), float(p[1]), float(p[2]))
+        self.values[i] = tuple(row)
         self.newest_us = time_us
         return True
 
@@ -176,10 +178,9 @@ class _Ring:
         i1 = head
         for _ in range(self.count - 1):
             i0 = (i1 - 1) % cap
-            t0 = int(times[i0])
+            t0 = times[i0]
             if t0 <= t_us:
-                t1 = int(times[i1])
-                f = (t_us - t0) / (t1 - t0)
+                f = (t_us - t0) / (times[i1] - t0)
                 return i0, i1, min(f, 2.0)
             i1 = i0
         return i1, i1, 0.0
@@ -270,7 +271,7 @@ class Pipeline:
         self._turns = SplitTurns(self._gyro.grid, nh) if self._gyro is not None else None
         # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
         self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
-        self._series_fade_near = self._series_fade[:nh].copy()
+        self._fade_near = self._series_fade[:nh, 0].tolist()
         hf = hx[nh:, None]
         self._fade_powers_far = self._series_fade[nh:] * np.hstack((hf, hf * hf, hf * hf * hf))
         self._h_list = h.tolist()
@@ -457,7 +458,7 @@ class Pipeline:
         if self._bad_input:
             self._bad_input = False
             return self._empty(Status.BAD_INPUT, t0_us, t_us)
-        est = self._smoother.estimate() if stepped and self._smoother.settled else None
+        est = self._smoother.estimate_rows() if stepped and self._smoother.settled else None
         if est is None:
             return self._empty(Status.SETTLING, t0_us, t_us)
         t0_us = int(self._times[(self._k - 1 - self._lag) % (self._lag + 1)])
@@ -474,7 +475,7 @@ class Pipeline:
             return Alert.NONE, {"alert": Alert.NONE.value, "reason": "no_state",
                                 "terrain_ok": False}
         pv = pos.values[pos.head]
-        r = gp.assess_reactive(t0_us, pv[:3], pv[3:], self._terrain)
+        r = gp.assess_reactive(t0_us, np.array(pv[:3]), np.array(pv[3:]), self._terrain)
         return r.alert, r.log_fields()
 
     def _empty(self, status: Status, t0_us: int, t_us: int) -> Prediction:
@@ -503,17 +504,17 @@ class Pipeline:
         if t_us - att.newest_us > stale or t_us - pos.newest_us > stale:
             return None
         i0, i1, f = att.bracket(t0_us)
-        e0, e1 = att.values[i0], att.values[i1]
-        r0, p0, y0 = float(e0[0]), float(e0[1]), float(e0[2])
+        r0, p0, y0 = att.values[i0]
         if i0 != i1:
-            r = _wrap(r0 + f * _wrap(float(e1[0]) - r0))
-            p = p0 + f * (float(e1[1]) - p0)
-            y = _wrap(y0 + f * _wrap(float(e1[2]) - y0))
+            r1, p1, y1 = att.values[i1]
+            r = _wrap(r0 + f * _wrap(r1 - r0))
+            p = p0 + f * (p1 - p0)
+            y = _wrap(y0 + f * _wrap(y1 - y0))
         else:
             r, p, y = r0, p0, y0
         if t0_us >= pos.newest_us or pos.count == 1:
             # at or after the newest sample (or only one): dead-reckon with its velocity
-            pv = pos.values[pos.head].tolist()
+            pv = list(pos.values[pos.head])
             dt_s = (t0_us - pos.newest_us) * 1e-6
             if dt_s > 0.0:
                 pv[0] += dt_s * pv[3]
@@ -522,11 +523,11 @@ class Pipeline:
         else:
             i0, i1, f = pos.bracket(t0_us)
             if i0 == i1:  # before the oldest sample: hold it
-                pv = pos.values[i0].tolist()
+                pv = list(pos.values[i0])
             else:
                 # cubic Hermite on positions and velocities; its derivative for the velocity
-                dt_s = (int(pos.times[i1]) - int(pos.times[i0])) * 1e-6
-                a, b = pos.values[i0].tolist(), pos.values[i1].tolist()
+                dt_s = (pos.times[i1] - pos.times[i0]) * 1e-6
+                a, b = pos.values[i0], pos.values[i1]
                 f2, f3 = f * f, f * f * f
                 h00, h10, h01, h11 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f, 3 * f2 - 2 * f3, f3 - f2
                 d00, d10, d11 = 6 * f2 - 6 * f, 3 * f2 - 4 * f + 1, 3 * f2 - 2 * f
@@ -535,17 +536,15 @@ class Pipeline:
                                              + d11 * b[j + 3] for j in (0, 1, 2)]
         return (r, p, y), pv
 
-    def _predict(self, t0_us: int, t_us: int, est: tuple[np.ndarray, np.ndarray]
-                 ) -> Prediction:
+    def _predict(self, t0_us: int, t_us: int, est: list[list[float]]) -> Prediction:
         state = self._state_at(t0_us, t_us)
         if state is None:
             return self._empty(Status.NO_STATE, t0_us, t_us)
         (roll, pitch, yaw), pv = state
-        pos0, vel = np.array(pv[:3]), np.array(pv[3:])
         v = pv[3:]
-        acc_est, gyr_est = est  # (channel, derivative order)
-        af, afd = acc_est.T.tolist()[:2]
-        w, dw, d2w = gyr_est.T.tolist()[:3]
+        ax, ay, az, gx, gy, gz = est  # per channel: the signal, its derivatives
+        af, afd = (ax[0], ay[0], az[0]), (ax[1], ay[1], az[1])
+        w, dw, d2w = (gx[0], gy[0], gz[0]), (gx[1], gy[1], gz[1]), (gx[2], gy[2], gz[2])
         R = R_ned_from_body_floats(roll, pitch, yaw)
         gb = (G_MPS2 * R[6], G_MPS2 * R[7], G_MPS2 * R[8])
         a_b, j_b, A_b = cg_kinematics_floats(af, afd, w, dw, d2w, gb, self._ra)
@@ -588,33 +587,49 @@ class Pipeline:
             k1h, k2h = k1, k2
         speed = fs.speed_mps
         nh = self._nh
-        F = np.array((fs.t, fs.n, fs.b))  # rows t, n, b: dR_F @ F = L_IF dR_F
         psi_dot = turn_rate_radps(roll, pitch, w[1], w[2])
         if self._gyro_mode and not straight:
             # far out: the settling turn, from the steady averages while the averaged
             # helix is a steady turn's (K_W = 1, axis vertical, Eq. 3), else from the
             # instantaneous values and the heading-rate trend; near: the series in
-            # transients. Here the output horizons, stacked (positions, tangents); the
-            # GPWS grid in _rest_fields.
+            # transients. Here the output horizons, on plain floats but for the settling
+            # turn's integral (the live output step); the GPWS grid in _rest_fields.
             s_near = [speed * x for x in self._h_list]
-            ser = series_frenet_with_tangent(k1, k2, dk1, s_near) @ F
+            ser_d, ser_t = series_ned_floats(k1, k2, dk1, s_near, fs.t, fs.n, fs.b)
             wf = kw
             if fh.status is FrenetStatus.OK:
                 wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
-            turns, weights = self._gyro.far_turns(vel, speed, roll, pitch, a_avg_n, w_avg,
+            turns, weights = self._gyro.far_turns(v, speed, roll, pitch, a_avg_n, w_avg,
                                                   a_n, w, dw, psi_dot, wf)
-            ws = (1.0 - kw) * self._series_fade_near
-            blend = self._turns.near(vel, turns, weights)
-            blend *= 1.0 - ws
-            blend += ws * ser
-            d_ned = blend[0]
-            pred_vel = blend[1]
-            pred_vel *= speed
-            d_ser = ser[0]
+            far_d, far_t = self._turns.near(v, turns, weights).tolist()
+            # the blend, the series weighing ws = (1 - K_W) fade(h); the state at t0 first,
+            # then the positions, then the velocities (one array below)
+            x0, y0, z0 = pv[0], pv[1], pv[2]
+            d_ned: list[float] = []
+            out = pv[:]
+            vels: list[float] = []
+            c = 1.0 - kw
+            for j, fade in enumerate(self._fade_near):
+                ws = c * fade
+                wn = 1.0 - ws
+                i = 3 * j
+                (dx, dy, dz), (tx, ty, tz) = far_d[j], far_t[j]
+                dx = dx * speed * wn + ws * ser_d[i]
+                dy = dy * speed * wn + ws * ser_d[i + 1]
+                dz = dz * speed * wn + ws * ser_d[i + 2]
+                d_ned += (dx, dy, dz)
+                out += (dx + x0, dy + y0, dz + z0)
+                vels += ((tx * wn + ws * ser_t[i]) * speed, (ty * wn + ws * ser_t[i + 1]) * speed,
+                         (tz * wn + ws * ser_t[i + 2]) * speed)
+            rows = np.array(out + vels).reshape(2 + 2 * nh, 3)
+            pos0, vel, pred_ned, pred_vel = rows[0], rows[1], rows[2:2 + nh], rows[2 + nh:]
+            d_ser = ser_d
             helix_ned_m = path_ned_m = None
             avg_helix = (k1h, k2h, fh.status is FrenetStatus.STRAIGHT, s_near, fh)
-            far_series = (k1, k2, dk1, speed, F)
+            far_series = (k1, k2, dk1, speed, fs)
         else:
+            pos0, vel = np.array(pv[:3]), np.array(pv[3:])
+            F = np.array((fs.t, fs.n, fs.b))  # rows t, n, b: dR_F @ F = L_IF dR_F
             s = speed * self._hx
             Fh = F if fh is fs else np.array((fh.t, fh.n, fh.b))
             ser, ser_t = self._ser, self._ser_t
@@ -641,12 +656,14 @@ class Pipeline:
             d_ser = ser @ F
             d_all = kw * d_hel + (1.0 - kw) * d_ser  # output horizons, then the GPWS grid
             d_ned = d_all[:nh]
+            d_ser = d_ser[:nh]
+            pred_ned = d_ned + pos0
             pred_vel = speed * (kw * (hel_t[:nh] @ Fh) + (1.0 - kw) * (ser_t[:nh] @ F))
             helix_ned_m, path_ned_m = d_hel[:nh], d_all[nh:]
             avg_helix = far_series = None
         head = dict(
             status=Status.OK, t0_us=t0_us, t_us=t_us, horizons_s=self._horizons,
-            pos_ned_m=pos0, vel_ned_mps=vel, pred_ned_m=d_ned + pos0,
+            pos_ned_m=pos0, vel_ned_mps=vel, pred_ned_m=pred_ned,
             pred_vel_ned_mps=pred_vel, k1_per_m=k1h, k2_per_m=k2h, dk1_ds_per_m2=dk1, kw=kw,
             jerk_mps3=jerk, straight=straight)
         rest = _Rest(t0_us, pos0, vel, a_n, (roll, pitch, yaw), R, kw, psi_dot, d_ned, d_ser,
@@ -663,6 +680,7 @@ class Pipeline:
         rest of the path (gyro mode: the settling path's GPWS columns, ``SplitTurns.far``)."""
         t0_us, pos0, vel, a_n, euler, R, kw, psi_dot, d_ned, d_ser = rest[:10]
         h, nh = self._horizons, self._nh
+        d_ned, d_ser = np.reshape(d_ned, (nh, 3)), np.reshape(d_ser, (nh, 3))
         helix = rest.helix_ned_m
         if rest.avg_helix is not None:  # gyro mode: the averaged Frenet helix
             k1h, k2h, flat, s_near, fh = rest.avg_helix
@@ -677,7 +695,7 @@ class Pipeline:
         straight_bl = pos0 + self._h_col * vel
         fields = {
             "helix_pred_ned_m": helix + pos0,
-            "series_pred_ned_m": d_ser[:nh] + pos0,
+            "series_pred_ned_m": d_ser + pos0,
             "pred_body_m": d_ned @ np.array(R).reshape(3, 3),
             "cones_ned_m": cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max)
             if self._cones else self._no_cones,
@@ -691,13 +709,15 @@ class Pipeline:
                 # the blend on the GPWS grid: the settling turn's rest, and the series
                 # (Eq. 6 with s = |V| h, a cubic in h) weighted (1 - K_W) fade(h) as
                 # (fade h, fade h^2, fade h^3) @ coefficients @ frame
-                k1, k2, dk1, speed, F = rest.far_series
+                k1, k2, dk1, speed, fs = rest.far_series
+                F = np.array((fs.t, fs.n, fs.b))
                 c1 = (1.0 - kw) * speed
                 c2 = c1 * speed
                 c3 = c2 * speed / 6.0
                 coef = np.array(((c1, 0.0, 0.0), (0.0, 0.5 * k1 * c2, 0.0),
                                  (-k1 * k1 * c3, dk1 * c3, k1 * k2 * c3)))
                 path = self._turns.far()[0]
+                path *= speed
                 path *= 1.0 - (1.0 - kw) * self._series_fade[nh:]
                 path += self._fade_powers_far @ (coef @ F)
             else:
@@ -711,10 +731,11 @@ class Pipeline:
 
 class _Rest(NamedTuple):
     """What ``_rest_fields`` needs of a prediction after its trajectory: the state, the
-    near displacements and series (NED, from the position at t0), and either the helix
-    and the GPWS path already evaluated (paper mode, straight flight) or what the gyro
-    mode evaluates then (the averaged helix's k1, k2, straight flag, arc lengths and
-    Frenet state; the series' k1, k2, dk1/ds, speed and frame for the GPWS grid)."""
+    near displacements and series (NED, from the position at t0; (H, 3) arrays or, from
+    the gyro mode's float path, flat lists), and either the helix and the GPWS path
+    already evaluated (paper mode, straight flight) or what the gyro mode evaluates then
+    (the averaged helix's k1, k2, straight flag, arc lengths and Frenet state; the
+    series' k1, k2, dk1/ds, speed and Frenet state for the GPWS grid)."""
 
     t0_us: int
     pos0_ned_m: np.ndarray
@@ -724,8 +745,8 @@ class _Rest(NamedTuple):
     R_ned_from_body: tuple[float, ...]
     kw: float
     turn_rate_radps: float
-    d_ned_m: np.ndarray
-    d_series_ned_m: np.ndarray
+    d_ned_m: np.ndarray | list[float]
+    d_series_ned_m: np.ndarray | list[float]
     helix_ned_m: np.ndarray | None
     avg_helix: tuple | None
     path_ned_m: np.ndarray | None

@@ -192,11 +192,15 @@ def test_blend_weight_follows_the_paper_thresholds(jerk: float, kw: float) -> No
     assert blend_weights(np.array([jerk]), 0.9144, 6.096)[0] == pytest.approx(kw, abs=1e-12)
 
 
-def test_series_with_tangent_is_both_series_functions_to_the_bit() -> None:
-    from companion.prediction.series import series_frenet_with_tangent
+def test_series_in_floats_is_both_series_functions_rotated_into_the_frame() -> None:
+    from companion.prediction.series import series_ned_floats
 
     s = [120.0, 240.0, 360.5, 480.0, 600.25]
-    both = series_frenet_with_tangent(2e-3, -4e-4, 1.5e-6, s)
-    assert both.shape == (2, 5, 3)
-    assert np.array_equal(both[0], series_frenet(2e-3, -4e-4, 1.5e-6, np.array(s)))
-    assert np.array_equal(both[1], series_frenet_tangent(2e-3, -4e-4, 1.5e-6, np.array(s)))
+    c, d = math.cos(0.7), math.sin(0.7)
+    t, n, b = (c, d, 0.0), (-d * 0.8, c * 0.8, 0.6), (d * 0.6, -c * 0.6, 0.8)
+    F = np.array((t, n, b))
+    pos, tan = series_ned_floats(2e-3, -4e-4, 1.5e-6, s, t, n, b)
+    ref_pos = series_frenet(2e-3, -4e-4, 1.5e-6, np.array(s)) @ F
+    ref_tan = series_frenet_tangent(2e-3, -4e-4, 1.5e-6, np.array(s)) @ F
+    np.testing.assert_allclose(np.reshape(pos, (5, 3)), ref_pos, rtol=0, atol=1e-12 * 600)
+    np.testing.assert_allclose(np.reshape(tan, (5, 3)), ref_tan, rtol=0, atol=1e-15)

@@ -88,9 +88,11 @@ def test_a_split_path_and_a_blend_of_two_turns_agree_with_their_parts() -> None:
                            (((0.25, 0.0, 0.25, 0.0, 0.5), (0.1, 0.0, 0.2, 0.0, 0.5)),
                             (0.6, 0.4))):
         d, t = settling_path(grid, vel, turns, weights)
-        dn, tn = split.near(vel, turns, weights)
+        dn, tn = split.near(vel, turns, weights).copy()
         df, tf = split.far()
-        np.testing.assert_allclose(np.concatenate([dn, df]) / s, d / s, rtol=0, atol=1e-13)
+        speed = np.linalg.norm(vel)
+        np.testing.assert_allclose(np.concatenate([dn, df]) * speed / s, d / s, rtol=0,
+                                   atol=1e-13)
         np.testing.assert_allclose(np.concatenate([tn, tf]), t, rtol=0, atol=1e-15)
         parts = [settling_turn(grid, vel, *turn) for turn in turns]
         d_sum = sum(w * p[0] for w, p in zip(weights, parts, strict=True))

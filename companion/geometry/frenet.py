@@ -26,6 +26,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -40,9 +41,9 @@ class FrenetStatus(enum.IntEnum):
     LOW_SPEED = 2  # |V| below min_speed: no frame (identity returned), predict nothing
 
 
-@dataclass(frozen=True, slots=True)
-class FrenetState:
-    """One Frenet frame with its intrinsic variables; vectors as float triples."""
+class FrenetState(NamedTuple):
+    """One Frenet frame with its intrinsic variables; vectors as float triples (a named
+    tuple: made twice per output on the hot path)."""
 
     status: FrenetStatus
     speed_mps: float

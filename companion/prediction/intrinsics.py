@@ -264,7 +264,7 @@ class _SettlingPath:
     the angle coefficients on the grid's basis and the blend weights; ``result`` is set
     where no integral is needed (zero speed, no turn departing from its helix)."""
 
-    __slots__ = ("coef", "grid", "k", "result", "speed", "trends", "wk")
+    __slots__ = ("coef", "coef_rows", "grid", "k", "result", "speed", "trends", "wk")
 
     def __init__(self, grid: HorizonGrid, vel_ned_mps, turns, weights) -> None:
         k = len(turns)
@@ -276,8 +276,10 @@ class _SettlingPath:
         vh = math.hypot(vn, ve)
         speed = math.sqrt(vh * vh + vd * vd)
         h = grid.horizons_s
+        self.speed = speed
         if speed == 0.0:
             self.result = np.zeros((2, h.size, 3))
+            self.speed = 1.0  # (per unit speed: zeros too)
             return
         chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
         if not any(tp - tb != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0)
@@ -297,18 +299,26 @@ class _SettlingPath:
                 self.result = np.stack((w0 * bases[0] + w1 * bases[1],
                                         w0 * tan[0] + w1 * tan[1]))
             return
-        self.coef = np.array(
-            [(chi0, tb, tp - tb, ta if ts == TREND_S else 0.0) for tp, _, tb, ta, ts in turns]
-            + [(gam0, 0.0, gp, 0.0) for _, gp, _, _, _ in turns])
-        self.trends = [(i, ta, ts) for i, (_, _, _, ta, ts) in enumerate(turns)
-                       if ta != 0.0 and ts > 0.0 and ts != TREND_S]
-        self.wk = np.array(weights, dtype=np.float64)
-        self.speed = speed
+        # angles on the basis (1, tau, lag factor, trend factor of TREND_S); a trend of
+        # another span is added by ``columns`` (and folded into the coefficients by
+        # ``SplitTurns.near``)
+        chi_rows, gam_rows, trends = [], [], []
+        for i, (tp, gp, tb, ta, ts) in enumerate(turns):
+            chi_rows.append((chi0, tb, tp - tb, ta if ts == TREND_S else 0.0))
+            gam_rows.append((gam0, 0.0, gp, 0.0))
+            if ta != 0.0 and ts > 0.0 and ts != TREND_S:
+                trends.append((i, ta, ts))
+        self.coef_rows = chi_rows + gam_rows
+        self.coef = None
+        self.trends = trends
+        self.wk = weights
 
     def columns(self, a: int, b: int) -> None:
         """Grid columns [a, b) of the angles and unit tangents (column by column: any
         split gives the same numbers)."""
         grid, k = self.grid, self.k
+        if self.coef is None:
+            self.coef = np.array(self.coef_rows)
         ang = grid._ang[:2 * k, a:b]  # chi rows, then gamma rows
         np.matmul(self.coef, grid.basis[:, a:b], out=ang)
         for i, ta, ts in self.trends:
@@ -322,17 +332,19 @@ class _SettlingPath:
         np.multiply(cs[:, :k], cs[0, k:], out=tan[:2])  # (cos chi, sin chi) cos gamma
         np.negative(cs[1, k:], out=tan[2])
 
-    def rows(self, r0: int, r1: int, cols: int) -> np.ndarray:
-        """Horizons [r0, r1) of the blend, (2, r1 - r0, 3): [0] displacements, [1] unit
-        tangents, from grid columns [0, cols) (``columns`` must have filled them; the
-        horizons must end by then)."""
+    def rows(self, r0: int, r1: int, cols: int, per_speed: bool = False) -> np.ndarray:
+        """Horizons [r0, r1) of the blend, (2, r1 - r0, 3): [0] displacements (divided by
+        |V| with ``per_speed``), [1] unit tangents, from grid columns [0, cols)
+        (``columns`` must have filled them; the horizons must end by then)."""
         if self.result is not None:
-            return self.result[:, r0:r1]
+            out = self.result[:, r0:r1]
+            return out / np.array((self.speed, 1.0))[:, None, None] if per_speed else out
         grid = self.grid
-        tan = self.wk @ grid._tan[:, :self.k, :cols]  # (3, cols), blended
+        tan = np.array(self.wk, dtype=np.float64) @ grid._tan[:, :self.k, :cols]  # blended
         out = np.empty((2, r1 - r0, 3))
         np.matmul(grid.weights[r0:r1, :cols], tan.T, out=out[0])
-        out[0] *= self.speed
+        if not per_speed:
+            out[0] *= self.speed
         out[1] = tan.T[grid.index[r0:r1]]
         return out
 
@@ -498,36 +510,100 @@ class GyroIntrinsics:
 
 
 class SplitTurns:
-    """``settling_path`` in two parts: ``near()`` fills the grid up to the last of the
-    first ``n_near`` horizons and gives their rows, ``far()`` fills the rest of the grid
-    and gives the other rows. So the output horizons can be sent before the long
-    ground-proximity grid is computed. The numbers are the one-pass path's to rounding
-    (the near rows' integrals stop at the near columns), and the same for any caller
-    that splits the same way. The grid's scratch is shared: ``far()`` belongs to the
-    latest ``near()`` only."""
+    """``settling_path`` in two parts: ``near()`` gives the rows of the first ``n_near``
+    horizons from the grid columns up to the last of them, ``far()`` the other rows from
+    the whole grid. So the output horizons can be sent before the long ground-proximity
+    grid is computed. Both are the one-pass path's numbers to rounding, and the same for
+    any caller that splits the same way.
+
+    ``near()`` is the latency-critical step of a live output, so it makes as few numpy
+    calls as the numbers allow, into scratch sized at construction: the angles on the
+    near columns (one matmul), their cos and sin, each turn's unit tangents, then one
+    matmul with the precomputed (Simpson weights | horizon selection) matrix gives every
+    turn's displacements and tangents at once, blended afterwards (the integral is
+    linear). The scratch is shared: results are valid until the next call, and ``far()``
+    belongs to the latest ``near()`` only."""
 
     def __init__(self, grid: HorizonGrid, n_near: int) -> None:
         if not 1 <= n_near <= grid.index.size:
             raise ValueError(f"n_near: expected 1 .. {grid.index.size}, got {n_near!r}")
         self.grid = grid
-        self.n_near = int(n_near)
-        self.cut = int(grid.index[:n_near].max()) + 1  # grid columns the near part needs
+        n = self.n_near = int(n_near)
+        cut = self.cut = int(grid.index[:n].max()) + 1  # grid columns the near part needs
         self._path: _SettlingPath | None = None
+        self._basis = np.ascontiguousarray(grid.basis[:, :cut])
+        # with a fifth row for a trend of another span than TREND_S (see near)
+        self._basis5 = np.vstack((self._basis, np.zeros(cut)))
+        self._tau = self._basis[1].copy()
+        # (Simpson weights | one-hot horizon columns): displacements / |V| and tangents
+        self._integrate = np.zeros((cut, 2 * n))
+        self._integrate[:, :n] = grid.weights[:n, :cut].T
+        self._integrate[grid.index[:n], n + np.arange(n)] = 1.0
+        self._scratch = {k: _NearScratch(k, cut, n) for k in (1, 2)}
 
     def near(self, vel_ned_mps, turns, weights) -> np.ndarray:
-        """Rows [0, n_near) of ``settling_path``: (2, n_near, 3), [0] displacements,
-        [1] tangents."""
+        """Rows [0, n_near) of ``settling_path``: (2, n_near, 3), [0] displacements
+        divided by |V| (the integral of the unit tangent; the caller scales, on plain
+        floats), [1] tangents. A view of the scratch."""
         p = self._path = _SettlingPath(self.grid, vel_ned_mps, turns, weights)
-        if p.result is None:
-            p.columns(0, self.cut)
-        return p.rows(0, self.n_near, self.cut)
+        if p.result is not None:
+            return p.rows(0, self.n_near, 0, per_speed=True)
+        sc = self._scratch[p.k]
+        rows, trends = p.coef_rows, p.trends
+        if trends:
+            # T_r (tau - T_r (1 - e^(-tau/T_r))) = T_r tau + T_r^2 expm1(-tau/T_r): the first
+            # part on the tau row, the second on a fifth basis row
+            i, ta, ts = trends[0]
+            rows = [(*r, 0.0) for r in rows]
+            c0, c1, c2, c3, _ = rows[i]
+            rows[i] = (c0, c1 + ta * ts, c2, c3, ta * ts * ts)
+            e = self._basis5[4]
+            np.multiply(self._tau, -1.0 / ts, out=e)
+            np.expm1(e, out=e)
+            np.matmul(np.array(rows), self._basis5, out=sc.ang)
+            for i, ta, ts in trends[1:]:
+                tf = self.grid.trend_factor(ts, 0, self.cut)
+                tf *= ta
+                sc.ang[i] += tf
+        else:
+            np.matmul(np.array(rows), self._basis, out=sc.ang)
+        np.cos(sc.ang, out=sc.cos)
+        np.sin(sc.ang, out=sc.sin)
+        np.multiply(sc.cs_chi, sc.cos_gam, out=sc.tan_xy)  # (cos chi, sin chi) cos gamma
+        np.negative(sc.sin_gam, out=sc.tan_z)
+        np.matmul(sc.tan_rows, self._integrate, out=sc.rows)  # (3 k, 2 n)
+        if p.k == 2:
+            sc.wk[:] = weights
+            np.matmul(sc.wk, sc.rows3, out=sc.blend)
+        return sc.out
 
     def far(self) -> np.ndarray:
-        """Rows [n_near, H) of the last ``near()``'s path, as ``near`` gives them."""
+        """Rows [n_near, H) of the last ``near()``'s path, as ``near`` gives them
+        (displacements divided by |V|), a new array."""
         p, self._path = self._path, None
         if p is None:
             raise ValueError("far: no near() to continue")
         g = self.grid.tau_s.size
-        if p.result is None and self.cut < g:
-            p.columns(self.cut, g)
-        return p.rows(self.n_near, self.grid.index.size, g)
+        if p.result is None:
+            p.columns(0, g)
+        return p.rows(self.n_near, self.grid.index.size, g, per_speed=True)
+
+
+class _NearScratch:
+    """``SplitTurns.near``'s buffers for k turns on ``cut`` columns and n horizons, with the
+    views each step writes through made once."""
+
+    def __init__(self, k: int, cut: int, n: int) -> None:
+        self.ang = np.empty((2 * k, cut))  # chi rows, then gamma rows
+        cs = np.empty((2, 2 * k, cut))  # cos, sin
+        self.cos, self.sin = cs[0], cs[1]
+        self.cs_chi, self.cos_gam, self.sin_gam = cs[:, :k], cs[0, k:], cs[1, k:]
+        tan = np.empty((3, k, cut))  # (x, y, z) rows per turn
+        self.tan_xy, self.tan_z = tan[:2], tan[2]
+        self.tan_rows = tan.reshape(3 * k, cut)
+        self.rows = np.empty((3 * k, 2 * n))
+        self.rows3 = self.rows.reshape(3, k, 2 * n)
+        self.wk = np.empty(k)
+        self.blend = np.empty((3, 2 * n))
+        # (2, n, 3) views: [0] displacements, [1] tangents
+        self.out = (self.rows if k == 1 else self.blend).reshape(3, 2, n).transpose(1, 2, 0)

@@ -59,22 +59,28 @@ def series_frenet_tangent(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float
     return out
 
 
-def series_frenet_with_tangent(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float,
-                               s_m: list[float]) -> np.ndarray:
+def series_ned_floats(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float,
+                      s_m: list[float], t, n, b) -> tuple[list[float], list[float]]:
     """``series_frenet`` and ``series_frenet_tangent`` at a few arc lengths (a list of
-    floats) in one array (2, H, 3): [0] the positions, [1] the tangents; the same
-    operations, so the same numbers, with one array made instead of four."""
+    floats), rotated from the Frenet axes (x t + y n + z b, ``t, n, b`` float triples)
+    into the frame of the triad: flat lists of 3 H floats, positions and unit tangents.
+    Plain floats: the live output step makes no array for them."""
     k1, k2, dk1 = float(k1_per_m), float(k2_per_m), float(dk1_ds_per_m2)
     kk, k12, hk1 = k1 * k1, k1 * k2, 0.5 * k1
+    t0, t1, t2 = t
+    n0, n1, n2 = n
+    b0, b1, b2 = b
     pos: list[float] = []
     tan: list[float] = []
     for si in s_m:
         s2 = si * si
         s3 = s2 * si / 6.0
-        pos += (si - kk * s3, hk1 * s2 + dk1 * s3, k12 * s3)
-        h2 = 0.5 * si * si
-        tan += (1.0 - kk * h2, k1 * si + dk1 * h2, k12 * h2)
-    return np.array(pos + tan).reshape(2, len(s_m), 3)
+        x, y, z = si - kk * s3, hk1 * s2 + dk1 * s3, k12 * s3
+        pos += (x * t0 + y * n0 + z * b0, x * t1 + y * n1 + z * b1, x * t2 + y * n2 + z * b2)
+        h2 = 0.5 * s2
+        x, y, z = 1.0 - kk * h2, k1 * si + dk1 * h2, k12 * h2
+        tan += (x * t0 + y * n0 + z * b0, x * t1 + y * n1 + z * b1, x * t2 + y * n2 + z * b2)
+    return pos, tan
 
 
 def second_order_frenet(k1_per_m: float, s_m: np.ndarray) -> np.ndarray:
