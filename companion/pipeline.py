@@ -337,6 +337,11 @@ class Pipeline:
         return self._path_t
 
     @property
+    def next_output_us(self) -> int | None:
+        """IMU time of the next output tick (None before the first IMU sample)."""
+        return self._next_tick_us
+
+    @property
     def unfinished(self) -> bool:
         """True when the last Prediction waits for ``finish`` (``send_first``)."""
         return self._rest is not None

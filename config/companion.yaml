@@ -234,6 +234,12 @@ output:
   # The daemon writes the log in whole lines at least this often (and at exit);
   # 0 writes every line at once. [0, 60] s. Default 1. Replay writes in large blocks.
   flush_interval_s: 1.0
+  # Live only: this long before the HIGHRES_IMU sample that makes the next output is
+  # due, the daemon runs one output step of a canned turn through a private pipeline
+  # (nothing it computes is sent, logged or kept), so the real step finds its code in
+  # the caches: on a shared machine it otherwise runs several times slower than warm.
+  # It costs about 1 % of a core at 20 Hz. 0 = off. [0, 20] ms. Default 1.5.
+  rehearsal_lead_ms: 1.5
 
 logging:
   # Log level on stderr (the journal under systemd): "debug", "info", "warning",

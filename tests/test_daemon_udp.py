@@ -119,6 +119,31 @@ def test_live_udp_outputs_match_truth_and_replay_with_sd_notify(tmp_path: Path) 
     assert d.datagrams[-1][1] == b"STOPPING=1"
 
 
+def test_in_real_time_the_output_step_is_rehearsed_and_live_still_equals_replay(
+        tmp_path: Path) -> None:
+    """At the stream's own pace the daemon rehearses (output.rehearsal_lead_ms, on by
+    default) before nearly every output; what it sends and logs is what replay gives."""
+    log = tmp_path / "turn.tlog"
+    write_turn_tlog(log, duration_s=3.0, seed=22)
+    port = free_port()
+    live = tmp_path / "live.jsonl"
+    d = Daemon(tmp_path, F16, port, live)
+    d.wait_for(lambda: d.notified(b"READY=1"))
+    _send(log, port, speed=1.0)
+    d.stop()
+    assert d.proc.returncode == 0, "\n".join(d.stderr)
+    assert any("rehearsing the output step 1.5 ms before" in x for x in d.stderr)
+    (stopping,) = [x for x in d.stderr if "stopping:" in x]
+    n = int(re.search(r"(\d+) rehearsals", stopping)[1])
+    assert 20 <= n <= 62, stopping  # at most one per output (3 s at 20 Hz)
+    rep = tmp_path / "replay.jsonl"
+    proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", str(log),
+                           "--config", str(F16), "--predictions", str(rep)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert live.read_text().splitlines() == rep.read_text().splitlines()
+
+
 def _write_config(path: Path, rate_hz: float, extra: str = "") -> None:
     path.write_text(F16.read_text().replace("output_rate_hz: 20.0", f"output_rate_hz: {rate_hz}")
                     + extra)

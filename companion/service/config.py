@@ -161,6 +161,7 @@ SCHEMA: dict[str, dict[str, Field] | Field] = {
         "rotate_keep": _i(1, 100),
         "log_cones": Field("bool"),
         "flush_interval_s": _f(0, 60, "s"),
+        "rehearsal_lead_ms": _f(0, 20, "ms"),
     },
     "logging": {
         "level": Field("choice", choices=("debug", "info", "warning", "error")),

@@ -17,6 +17,7 @@ import argparse
 import collections
 import gc
 import logging
+import math
 import select
 import signal
 import socket
@@ -107,6 +108,10 @@ class Daemon:
         self._reload = False
         self._errors = 0
         self._rx_ns = 0  # when the datagram being handled was read
+        self._rehearsal = None  # made once the stream starts (see _rehearsal_due_s)
+        self._rehearsed_for: int | None = None
+        self._rehearsal_failed = False
+        self.rehearsals = 0
         self._latency_ns: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
         self._gc_runs = 0
         self._collected_at = 0  # engine.predictions at the last collection
@@ -203,6 +208,9 @@ class Daemon:
         setup_logging(new["logging"]["level"])
         self.engine = engine
         self.config = new
+        self._rehearsal = None  # made again for the new config
+        self._rehearsed_for = None
+        self._rehearsal_failed = False
         log.info("reload: config %s applied (pipeline restarted)", path or "<defaults>")
         self.notifier.ready(self.status_text())
 
@@ -234,6 +242,8 @@ class Daemon:
         lat = self.latency_ms()
         if lat is not None:
             text += f"; latency p50 {lat[0]:.2f} ms, p99 {lat[1]:.2f} ms"
+        if self.rehearsals:
+            text += f", {self.rehearsals} rehearsals"
         pl = self.predlog
         if pl is not None and getattr(pl, "error", None):
             text += f"; prediction log FAILING ({pl.error}), {pl.lines_dropped} lines dropped"
@@ -261,7 +271,8 @@ class Daemon:
                  v["link"]["component_id"])
         while not self._stop:
             now = time.monotonic()
-            timeout = min(next_hb, next_wd, next_notify, next_log) - now
+            rehearse_at = self._rehearsal_due_s()
+            timeout = min(next_hb, next_wd, next_notify, next_log, rehearse_at) - now
             timeout = 0.0 if timeout < 0 else min(timeout, MAX_SELECT_S)
             link_fd = link.fileno()  # None while the link is down: sleep, do not spin
             if link_fd is None:
@@ -281,6 +292,8 @@ class Daemon:
                 self._read_link()
             elif link_fd is None and link.poll(time.monotonic()):
                 self.framer.reset()
+            if self._rehearsal_due_s() <= time.monotonic():
+                self._rehearse()
             if self._reload:
                 self._reload = False
                 self.reload()
@@ -327,6 +340,45 @@ class Daemon:
                     next_log = now + status_interval
         next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
         return self.shutdown()
+
+    def _rehearsal_due_s(self) -> float:
+        """Monotonic time at which to rehearse the next output step
+        (``companion.service.rehearsal``): ``output.rehearsal_lead_ms`` before the
+        HIGHRES_IMU sample of the next output tick is due, taking the IMU clock to run
+        at the receive clock's rate from the newest sample; inf when there is nothing
+        to rehearse (off, no stream yet, or done for this tick). The rehearsal is made
+        at the first IMU sample (its set-up takes a fraction of a second, which start-up
+        does not wait for)."""
+        e = self.engine
+        if e.last_imu_rx_us is None or e.last_imu_t_us is None or self._rehearsal_failed:
+            return math.inf
+        lead_us = float(self.config["output"]["rehearsal_lead_ms"]) * 1e3
+        if lead_us <= 0.0:
+            return math.inf
+        nxt = getattr(e.pipeline, "next_output_us", None)
+        if nxt is None or nxt == self._rehearsed_for:
+            return math.inf
+        if self._rehearsal is None:
+            from companion.service.rehearsal import Rehearsal
+
+            try:
+                self._rehearsal = Rehearsal(self.config)
+            except Exception as exc:  # never worth the service: it only saves time
+                log.warning("output step rehearsal off: %s", exc)
+                self._rehearsal_failed = True
+                return math.inf
+            log.info("rehearsing the output step %.1f ms before each output is due",
+                     lead_us * 1e-3)
+        return (e.last_imu_rx_us + (nxt - e.last_imu_t_us) - lead_us) * 1e-6
+
+    def _rehearse(self) -> None:
+        try:
+            self._rehearsal.run()
+        except Exception:
+            log.exception("output step rehearsal failed: off from now on")
+            self._rehearsal_failed = True
+        self._rehearsed_for = self.engine.pipeline.next_output_us
+        self.rehearsals += 1
 
     def _request_streams(self) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL for our inputs while the IMU stream is short."""
