@@ -151,28 +151,27 @@ class _ChainBank:
         """The estimate X(k-L | k) after the newest sample k (what ``step`` returned for
         it), a new array (n, s); None for k < L. A caller that needs the estimate only at
         some samples calls ``update`` for every sample and this when it needs one."""
-        k = self._k - 1
-        L = self._L
-        if k < L:
-            return None
-        if L == 0:
-            return self._xf_slots[k % (L + 1)].copy()
-        np.matmul(self._windows[k % L], self._G, out=self._est)
-        np.add(self._est2, self._xf_slots[(k + 1) % (L + 1)], out=self._est2)
-        return self._est2.copy()
+        est = self._estimate_scratch()
+        return None if est is None else est.copy()
 
     def estimate_rows(self) -> list[list[float]] | None:
         """``estimate`` as nested lists of floats (channel, derivative order): one
         conversion for a caller that goes on in plain floats."""
+        est = self._estimate_scratch()
+        return None if est is None else est.tolist()
+
+    def _estimate_scratch(self) -> np.ndarray | None:
+        """X(k-L | k) in scratch (or the filter's slot for L = 0), valid until the next
+        update; None for k < L."""
         k = self._k - 1
         L = self._L
         if k < L:
             return None
         if L == 0:
-            return self._xf_slots[k % (L + 1)].tolist()
+            return self._xf_slots[k % (L + 1)]
         np.matmul(self._windows[k % L], self._G, out=self._est)
         np.add(self._est2, self._xf_slots[(k + 1) % (L + 1)], out=self._est2)
-        return self._est2.tolist()
+        return self._est2
 
     def update(self, y: np.ndarray) -> None:
         """One sample y (n,) of every channel: the filter step only (see ``estimate``)."""
