@@ -119,8 +119,10 @@ def bench_predict(stream: list, mode: str, n: int = 400) -> float:
             p.push_attitude(s)
         else:
             p.push_position(s)
-    est = p._smoother.step(last.accel_body_mps2, last.gyro_body_radps)
-    est = (est[0].copy(), est[1].copy())
+    sm = p._smoother
+    sm.update(last.accel_body_mps2, last.gyro_body_radps)
+    # what _tick hands _predict (the estimate's rows; arrays in a tree from before them)
+    est = sm.estimate_rows() if hasattr(sm, "estimate_rows") else sm.estimate()
     t_us = int(last.time_us) + 5000
     t0_us = t_us - p.lag_samples * 5000
     pred = p._predict(t0_us, t_us, est)
