@@ -131,7 +131,6 @@ class _Ring:
 
     def __init__(self, width: int, epoch_jump_us: int, capacity: int = RING_CAPACITY) -> None:
         self.epoch_jump_us = epoch_jump_us
-        self.width = width
         self.times = [0] * capacity
         self.values: list[tuple[float, ...]] = [(0.0,) * width] * capacity
         self.capacity = capacity

@@ -211,8 +211,8 @@ def test_far_path_of_a_steady_turn_is_the_circle_whatever_the_weight() -> None:
     omega = (0.0, w_turn * math.sin(roll), w_turn * math.cos(roll))  # level: pitch 0
     ref = circular_continuation(np.zeros(3), vel, w_turn, H)
     for wf in (1.0, 0.3, 0.0):
-        d, tan = g.far_path(vel, vh, roll, 0.0, acc, omega, acc, omega, (0.0, 0.0, 0.0),
-                            w_turn, wf)
+        d, tan = settling_path(g.grid, vel, *g.far_turns(
+            vel, vh, roll, 0.0, acc, omega, acc, omega, (0.0, 0.0, 0.0), w_turn, wf))
         assert np.max(np.linalg.norm(d - ref, axis=1) / (vh * H)) < 1e-12
         assert np.max(np.abs(np.linalg.norm(tan, axis=1) - 1.0)) < 1e-12
 

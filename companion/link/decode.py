@@ -54,13 +54,6 @@ def crc16_mcrf4xx(data: bytes | memoryview, crc: int = 0xFFFF) -> int:
 _BYTE = [bytes((b,)) for b in range(256)]
 
 
-def _crc_with_extra(buf: bytes, start: int, end: int, extra: int) -> int:
-    """CRC of buf[start:end] followed by the message's CRC_EXTRA byte."""
-    if _fast_crc is not None:
-        return _fast_crc(_BYTE[extra], _fast_crc(buf[start:end], 0xFFFF))
-    return crc16_mcrf4xx(_BYTE[extra], crc16_mcrf4xx(buf[start:end]))
-
-
 _crc16 = _fast_crc if _fast_crc is not None else crc16_mcrf4xx  # (data, crc) -> crc
 
 
@@ -168,7 +161,7 @@ def _frame_at(buf: bytes, i: int, n: int, counters: FrameCounters,
     if check_all or msgid in WANTED:
         end = i + hdr + plen
         crc = buf[end] | (buf[end + 1] << 8)
-        if _crc_with_extra(buf, i + 1, end, extra) != crc:
+        if packet_crc(buf[i + 1:end], extra) != crc:
             counters.bad_crc += 1
             return -1, None
     if incompat & 0x01:
@@ -480,11 +473,10 @@ class Decoder:
             self._reject("ATTITUDE.yaw")
             return None
         gmax = self._gmax
-        if not (-gmax <= p <= gmax and -gmax <= q <= gmax and -gmax <= r <= gmax):
-            for name, v in (("rollspeed", p), ("pitchspeed", q), ("yawspeed", r)):
-                if not -gmax <= v <= gmax:
-                    self._reject("ATTITUDE." + name)
-                    return None
+        if not (-gmax <= p <= gmax and -gmax <= q <= gmax and -gmax <= r <= gmax) \
+                and self._first_out_of_range("ATTITUDE.", (
+                    ("rollspeed", p, gmax), ("pitchspeed", q, gmax), ("yawspeed", r, gmax))):
+            return None
         self._use_quaternion = False
         self.accepted["ATTITUDE"] += 1
         if yaw > pi or yaw < -pi:
@@ -500,11 +492,10 @@ class Decoder:
         if not 0.81 <= norm2 <= 1.21:  # also rejects NaN, Inf
             self._reject("ATTITUDE_QUATERNION.q")
             return None
-        gmax = self.limits.max_gyro_radps
-        for name, v in (("rollspeed", f[5]), ("pitchspeed", f[6]), ("yawspeed", f[7])):
-            if not -gmax <= v <= gmax:
-                self._reject("ATTITUDE_QUATERNION." + name)
-                return None
+        gmax = self._gmax
+        if self._first_out_of_range("ATTITUDE_QUATERNION.", (
+                ("rollspeed", f[5], gmax), ("pitchspeed", f[6], gmax), ("yawspeed", f[7], gmax))):
+            return None
         k = 1.0 / math.sqrt(norm2)
         self.accepted["ATTITUDE_QUATERNION"] += 1
         return RawAttitude(ms, _euler_from_quaternion(w * k, x * k, y * k, z * k))

@@ -32,9 +32,9 @@ steady-state noise of that quantity, so steady and straight flight get no spurio
 curvature, trend or pull-up while real ones pass nearly unchanged.
 
 ``GyroIntrinsics`` composes these for the pipeline: ``average`` once per output, then
-``far_path`` with the steady weight (K_W times the vertical-axis weight of the
-averaged Frenet helix) that blends the steady model (averages) with the transient one
-(instantaneous values with the trend).
+``far_turns``, the settling path's turns with the steady weight (K_W times the
+vertical-axis weight of the averaged Frenet helix) that blends the steady model
+(averages) with the transient one (instantaneous values with the trend).
 
 Units SI; NED vectors (north, east, down); heading chi = atan2(v_e, v_n), flight-path
 angle gamma = atan2(-v_d, |v_h|) (positive climbing).
@@ -469,27 +469,17 @@ class GyroIntrinsics:
         sig_lead = math.hypot(SIGNIFICANCE_SIGMAS * self._sig_w, sig_p)
         return cp_s, gp_s, cp_s + significant(cb - cp, sig_lead)
 
-    def far_path(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
-                 a_avg_ned_mps2, w_avg_body_radps, a_ned_mps2, omega_body_radps,
-                 domega_body_radps2, heading_rate_radps: float, steady_weight: float
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """The far-range path (H, 3) displacements and (H, 3) unit tangents, NED.
+    def far_turns(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
+                  a_avg_ned_mps2, w_avg_body_radps, a_ned_mps2, omega_body_radps,
+                  domega_body_radps2, heading_rate_radps: float, steady_weight: float
+                  ) -> tuple[tuple, tuple[float, ...]]:
+        """The far-range path as ``settling_path`` parameter sets and their weights.
 
         ``steady_weight`` (0..1) of the steady model (averaged a_G, w); the rest goes to
         the transient model: instantaneous path rates (a_G), the body heading rate
         ``heading_rate_radps`` and its trend psi'' over ``TREND_S`` (shorter when the bank
         rate decays: the roll stops in |phi'/phi''|, the trend is carried half of that).
         """
-        turns, weights = self.far_turns(vel_ned_mps, speed_mps, roll, pitch, a_avg_ned_mps2,
-                                        w_avg_body_radps, a_ned_mps2, omega_body_radps,
-                                        domega_body_radps2, heading_rate_radps, steady_weight)
-        return settling_path(self.grid, vel_ned_mps, turns, weights)
-
-    def far_turns(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
-                  a_avg_ned_mps2, w_avg_body_radps, a_ned_mps2, omega_body_radps,
-                  domega_body_radps2, heading_rate_radps: float, steady_weight: float
-                  ) -> tuple[tuple, tuple[float, ...]]:
-        """The ``settling_path`` parameter sets of ``far_path`` and their weights."""
         if steady_weight > 0.0:
             cp, gp, cb = self.steady_rates(vel_ned_mps, speed_mps, roll, pitch,
                                            a_avg_ned_mps2, w_avg_body_radps)

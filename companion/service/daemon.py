@@ -108,7 +108,8 @@ class Daemon:
         self._reload = False
         self._errors = 0
         self._rx_ns = 0  # when the datagram being handled was read
-        self._rehearsal = None  # made once the stream starts (see _rehearsal_due_s)
+        self._rehearse_lead_us = float(config["output"]["rehearsal_lead_ms"]) * 1e3
+        self._rehearsal = None  # made at the first rehearsal (see _rehearse)
         self._rehearsed_for: int | None = None
         self._rehearsal_failed = False
         self.rehearsals = 0
@@ -208,6 +209,7 @@ class Daemon:
         setup_logging(new["logging"]["level"])
         self.engine = engine
         self.config = new
+        self._rehearse_lead_us = float(new["output"]["rehearsal_lead_ms"]) * 1e3
         self._rehearsal = None  # made again for the new config
         self._rehearsed_for = None
         self._rehearsal_failed = False
@@ -346,38 +348,32 @@ class Daemon:
         (``companion.service.rehearsal``): ``output.rehearsal_lead_ms`` before the
         HIGHRES_IMU sample of the next output tick is due, taking the IMU clock to run
         at the receive clock's rate from the newest sample; inf when there is nothing
-        to rehearse (off, no stream yet, or done for this tick). The rehearsal is made
-        at the first IMU sample (its set-up takes a fraction of a second, which start-up
-        does not wait for)."""
+        to rehearse (off, no stream yet, or done for this tick)."""
         e = self.engine
-        if e.last_imu_rx_us is None or e.last_imu_t_us is None or self._rehearsal_failed:
-            return math.inf
-        lead_us = float(self.config["output"]["rehearsal_lead_ms"]) * 1e3
-        if lead_us <= 0.0:
+        if self._rehearse_lead_us <= 0.0 or self._rehearsal_failed \
+                or e.last_imu_rx_us is None or e.last_imu_t_us is None:
             return math.inf
         nxt = getattr(e.pipeline, "next_output_us", None)
         if nxt is None or nxt == self._rehearsed_for:
             return math.inf
-        if self._rehearsal is None:
-            from companion.service.rehearsal import Rehearsal
-
-            try:
-                self._rehearsal = Rehearsal(self.config)
-            except Exception as exc:  # never worth the service: it only saves time
-                log.warning("output step rehearsal off: %s", exc)
-                self._rehearsal_failed = True
-                return math.inf
-            log.info("rehearsing the output step %.1f ms before each output is due",
-                     lead_us * 1e-3)
-        return (e.last_imu_rx_us + (nxt - e.last_imu_t_us) - lead_us) * 1e-6
+        return (e.last_imu_rx_us + (nxt - e.last_imu_t_us) - self._rehearse_lead_us) * 1e-6
 
     def _rehearse(self) -> None:
+        """One rehearsal; the first makes the private pipeline (a fraction of a second,
+        which start-up does not wait for). A failure turns rehearsals off, logged."""
+        self._rehearsed_for = self.engine.pipeline.next_output_us
         try:
+            if self._rehearsal is None:
+                from companion.service.rehearsal import Rehearsal
+
+                self._rehearsal = Rehearsal(self.config)
+                log.info("rehearsing the output step %.1f ms before each output is due",
+                         self._rehearse_lead_us * 1e-3)
             self._rehearsal.run()
-        except Exception:
+        except Exception:  # never worth the service: it only saves time
             log.exception("output step rehearsal failed: off from now on")
             self._rehearsal_failed = True
-        self._rehearsed_for = self.engine.pipeline.next_output_us
+            return
         self.rehearsals += 1
 
     def _request_streams(self) -> None:

@@ -18,7 +18,7 @@ from companion.geometry.cg_kinematics import G_MPS2
 from companion.link.encode import Encoder, trajectory_points
 from companion.samples import AttitudeSample, ImuSample, PositionSample, Prediction, Status
 
-_SPEED_MPS = 150.0  # at least twice prediction.min_speed_mps
+_SPEED_MPS = 150.0  # the canned turn's speed (raised to twice prediction.min_speed_mps)
 _TURN_RATE_RADPS = math.radians(10.0)
 
 
