@@ -4,7 +4,10 @@
   as a real-time factor and as a ratio to the time pymavlink alone needs to decode the
   same tlog (``mavutil`` ``recv_msg`` loop: the floor of a pymavlink-based service);
 - latency: a HIGHRES_IMU datagram in -> the TRAJECTORY_REPRESENTATION_WAYPOINTS it
-  triggers out, over loopback UDP to a ``companion run`` subprocess, p50 / p99;
+  triggers out, over loopback UDP to a ``companion run`` subprocess, p50 / p99: from
+  just before this harness sends the datagram to the kernel's receive stamp of the
+  reply on the harness's socket (SO_TIMESTAMPNS), so the harness's own wake-up is not
+  counted; the round trip to the harness reading the reply is reported too;
 - CPU share of one core and RSS of that subprocess while it runs live at 200 Hz IMU +
   50 Hz ATTITUDE + 50 Hz LOCAL_POSITION_NED (real time);
 - start-up: process start to the first HEARTBEAT (``udpout`` link, so it need not wait
@@ -26,6 +29,7 @@ import os
 import select
 import socket
 import statistics
+import struct
 import subprocess
 import sys
 import tempfile
@@ -42,6 +46,8 @@ from test_link_synth import write_turn_tlog  # noqa: E402
 from companion.link.decode import MSG_HIGHRES_IMU, FrameCounters, StreamFramer, iter_tlog  # noqa: E402
 from companion.link.mav import mavlink  # noqa: E402
 from sitl_replay.tlog import packet_msgid, read_tlog  # noqa: E402
+
+SO_TIMESTAMPNS = 35  # Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS); the socket module lacks it
 
 
 def _spread(xs: list[float]) -> dict:
@@ -256,12 +262,14 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
     ps = psutil.Process(proc.pid)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setblocking(False)
+    sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
     time.sleep(1.5)  # imports
     records = _records(path)
     s0 = records[0][0]
-    latencies: list[float] = []
+    latencies: list[float] = []  # IMU datagram sent -> reply in our socket (kernel stamp)
+    round_trips: list[float] = []  # the same, to this process reading it
     framer = StreamFramer()
-    last_imu_send = None
+    last_imu_send_ns = None
     cpu0 = None
     rss_max = 0
     t_start = time.perf_counter()
@@ -276,18 +284,19 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
                 break
             r, _, _ = select.select([sock], [], [], max(0.0, min(due - now - 0.0003, 0.002)))
             if r:
-                t_rx = time.perf_counter()
+                t_read_ns = time.time_ns()
                 try:
                     while True:
-                        data = sock.recv(65536)
+                        data, anc, _, _ = sock.recvmsg(65536, 64)
                         for f in framer.feed(data):
-                            if f.msgid == 332 and last_imu_send is not None and cpu0 is not None:
-                                latencies.append(t_rx - last_imu_send)
+                            if f.msgid == 332 and last_imu_send_ns is not None and cpu0 is not None:
+                                latencies.append((_kernel_rx_ns(anc) - last_imu_send_ns) * 1e-9)
+                                round_trips.append((t_read_ns - last_imu_send_ns) * 1e-9)
                 except BlockingIOError:
                     pass
-        sock.sendto(pkt, ("127.0.0.1", port))
         if msgid == MSG_HIGHRES_IMU:
-            last_imu_send = time.perf_counter()
+            last_imu_send_ns = time.time_ns()
+        sock.sendto(pkt, ("127.0.0.1", port))
         if cpu0 is None and (stamp - s0) * 1e-6 >= warm_s:
             c = ps.cpu_times()
             cpu0 = (c.user + c.system, time.perf_counter())
@@ -300,19 +309,33 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
     proc.terminate()
     proc.wait(timeout=5)
     sock.close()
-    lat_ms = sorted(x * 1e3 for x in latencies)
-
-    def pct(p: float) -> float:
-        return lat_ms[min(len(lat_ms) - 1, int(p / 100 * len(lat_ms)))]
-
     return {
         "duration_s": duration_s,
-        "outputs_timed": len(lat_ms),
-        "latency_ms": {"p50": pct(50), "p90": pct(90), "p99": pct(99), "max": lat_ms[-1]},
+        "outputs_timed": len(latencies),
+        "latency_ms": _percentiles_ms(latencies),
+        "round_trip_ms": _percentiles_ms(round_trips),
         "cpu_share_of_one_core": (cpu1[0] - cpu0[0]) / (cpu1[1] - cpu0[1]),
         "rss_mb": rss / 1e6,
         "rss_max_mb": rss_max / 1e6,
     }
+
+
+def _kernel_rx_ns(ancillary) -> int:
+    """The SCM_TIMESTAMPNS of a recvmsg: when the kernel queued the datagram (wall clock)."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+            sec, nsec = struct.unpack("qq", data[:16])
+            return sec * 1_000_000_000 + nsec
+    raise RuntimeError("no SCM_TIMESTAMPNS on a datagram")
+
+
+def _percentiles_ms(xs_s: list[float]) -> dict:
+    ms = sorted(x * 1e3 for x in xs_s)
+
+    def pct(p: float) -> float:
+        return ms[min(len(ms) - 1, int(p / 100 * len(ms)))]
+
+    return {"p50": pct(50), "p90": pct(90), "p99": pct(99), "max": ms[-1]}
 
 
 def bench_output_step(path: Path, config, evict_mb: int = 64) -> dict:
@@ -413,12 +436,15 @@ def main() -> int:
     lv = results["live"]
     for name in ("replay", "replay_no_gpws"):
         _print_replay(name, results[name])
+    rt = lv["round_trip_ms"]
     print(f"live: latency p50 {lv['latency_ms']['p50']:.3f} ms, p99 {lv['latency_ms']['p99']:.3f}"
-          f" ms (n={lv['outputs_timed']}); CPU {100 * lv['cpu_share_of_one_core']:.1f} % of one "
+          f" ms (n={lv['outputs_timed']}; to the harness reading it: p50 {rt['p50']:.3f} ms, "
+          f"p99 {rt['p99']:.3f} ms); CPU {100 * lv['cpu_share_of_one_core']:.1f} % of one "
           f"core; RSS {lv['rss_mb']:.1f} MB (max {lv['rss_max_mb']:.1f})")
-    fl = results["live_floor"]["latency_ms"]
+    fl, flr = results["live_floor"]["latency_ms"], results["live_floor"]["round_trip_ms"]
     print(f"  floor (a Python responder answering every 10th IMU datagram): p50 "
-          f"{fl['p50']:.3f} ms, p99 {fl['p99']:.3f} ms")
+          f"{fl['p50']:.3f} ms, p99 {fl['p99']:.3f} ms (round trip p50 {flr['p50']:.3f} ms, "
+          f"p99 {flr['p99']:.3f} ms)")
     os_ = results["output_step"]
     print(f"output step in-process (IMU frame in -> trajectory to send): warm p50 "
           f"{os_['warm']['p50_us']:.0f} us, p99 {os_['warm']['p99_us']:.0f} us; after "
