@@ -340,7 +340,6 @@ class Daemon:
                     if counters["rejected"]:
                         log.info("rejected: %s", counters["rejected"])
                     next_log = now + status_interval
-        next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
         return self.shutdown()
 
     def _rehearsal_due_s(self) -> float:
