@@ -5,9 +5,11 @@
   same tlog (``mavutil`` ``recv_msg`` loop: the floor of a pymavlink-based service);
 - latency: a HIGHRES_IMU datagram in -> the TRAJECTORY_REPRESENTATION_WAYPOINTS it
   triggers out, over loopback UDP to a ``companion run`` subprocess, p50 / p99: from
-  just before this harness sends the datagram to the kernel's receive stamp of the
-  reply on the harness's socket (SO_TIMESTAMPNS), so the harness's own wake-up is not
-  counted; the round trip to the harness reading the reply is reported too;
+  the kernel's transmit stamp of the datagram (SO_TIMESTAMPING; on loopback the moment
+  it reaches the daemon's socket) to the kernel's receive stamp of the reply on the
+  harness's socket (SO_TIMESTAMPNS). So the daemon's wake-up is counted and the
+  harness's own sendto and wake-up are not; the round trip to the harness reading the
+  reply is reported too;
 - CPU share of one core and RSS of that subprocess while it runs live at 200 Hz IMU +
   50 Hz ATTITUDE + 50 Hz LOCAL_POSITION_NED (real time);
 - start-up: process start to the first HEARTBEAT (``udpout`` link, so it need not wait
@@ -47,7 +49,12 @@ from companion.link.decode import MSG_HIGHRES_IMU, FrameCounters, StreamFramer, 
 from companion.link.mav import mavlink  # noqa: E402
 from sitl_replay.tlog import packet_msgid, read_tlog  # noqa: E402
 
-SO_TIMESTAMPNS = 35  # Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS); the socket module lacks it
+# Linux socket options the socket module lacks: receive stamps (SO_TIMESTAMPNS = its cmsg
+# type) and software transmit stamps, which come back on the error queue (SO_TIMESTAMPING,
+# SOF_TIMESTAMPING_TX_SOFTWARE | SOFTWARE | OPT_TSONLY)
+SO_TIMESTAMPNS = 35
+SO_TIMESTAMPING = 37
+TX_STAMP_FLAGS = (1 << 1) | (1 << 4) | (1 << 11)
 
 
 def _spread(xs: list[float]) -> dict:
@@ -263,11 +270,14 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setblocking(False)
     sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPING, TX_STAMP_FLAGS)
     time.sleep(1.5)  # imports
     records = _records(path)
     s0 = records[0][0]
-    latencies: list[float] = []  # IMU datagram sent -> reply in our socket (kernel stamp)
-    round_trips: list[float] = []  # the same, to this process reading it
+    # from the kernel's transmit stamp of the IMU datagram (on loopback, when it reaches the
+    # daemon's socket) to the kernel's receive stamp of the reply on ours
+    latencies: list[float] = []
+    round_trips: list[float] = []  # the same, to this process reading the reply
     framer = StreamFramer()
     last_imu_send_ns = None
     cpu0 = None
@@ -294,9 +304,11 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
                                 round_trips.append((t_read_ns - last_imu_send_ns) * 1e-9)
                 except BlockingIOError:
                     pass
-        if msgid == MSG_HIGHRES_IMU:
-            last_imu_send_ns = time.time_ns()
+        t_send_ns = time.time_ns()
         sock.sendto(pkt, ("127.0.0.1", port))
+        t_tx_ns = _tx_stamp_ns(sock)
+        if msgid == MSG_HIGHRES_IMU:
+            last_imu_send_ns = t_send_ns if t_tx_ns is None else t_tx_ns
         if cpu0 is None and (stamp - s0) * 1e-6 >= warm_s:
             c = ps.cpu_times()
             cpu0 = (c.user + c.system, time.perf_counter())
@@ -318,6 +330,21 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
         "rss_mb": rss / 1e6,
         "rss_max_mb": rss_max / 1e6,
     }
+
+
+def _tx_stamp_ns(sock: socket.socket) -> int | None:
+    """The transmit stamp of the datagram just sent (wall clock, ns), from the socket's
+    error queue (drained); None if the kernel gave none."""
+    stamp = None
+    while True:
+        try:
+            _, anc, _, _ = sock.recvmsg(1, 256, socket.MSG_ERRQUEUE)
+        except (BlockingIOError, InterruptedError):
+            return stamp
+        for level, kind, data in anc:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPING:
+                sec, nsec = struct.unpack("qq", data[:16])
+                stamp = sec * 1_000_000_000 + nsec
 
 
 def _kernel_rx_ns(ancillary) -> int:
