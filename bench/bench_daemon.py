@@ -18,7 +18,8 @@
   ``send``, with warm caches and after evicting them (the live regime, reproducibly).
 
 The stream is the synthetic F-16-like steady turn of tests/test_link_synth.py (or
-``--tlog``). Medians and spread of ``--repeat`` runs; JSON to bench/results/bench_daemon.json.
+``--tlog``). Medians and spread of ``--repeat`` runs (``--live-repeat`` for the live
+runs); JSON to bench/results/bench_daemon.json.
 Targets (issue 5): replay >= 100x real time and <= 1.5x the decode-only floor; p99
 latency < 1 ms; live CPU < 10 % of one core; RSS < 120 MB.
 """
@@ -347,6 +348,28 @@ def _tx_stamp_ns(sock: socket.socket) -> int | None:
                 stamp = sec * 1_000_000_000 + nsec
 
 
+def bench_live_repeated(path: Path, config_path: Path, duration_s: float, repeat: int) -> dict:
+    """``bench_live`` of the daemon and of the floor, alternating, ``repeat`` times each:
+    {"live": ..., "live_floor": ...}, each the median of every number over its runs,
+    with the runs under "runs"."""
+    runs: dict[str, list[dict]] = {"live": [], "live_floor": []}
+    for _ in range(max(1, repeat)):
+        runs["live"].append(bench_live(path, config_path, duration_s))
+        runs["live_floor"].append(bench_live(path, None, duration_s))
+    return {name: {**_median_of(rs), "runs": rs} for name, rs in runs.items()}
+
+
+def _median_of(runs: list[dict]) -> dict:
+    """The runs' numbers, key by key (nested one level), as medians."""
+    out: dict = {}
+    for key, value in runs[0].items():
+        if isinstance(value, dict):
+            out[key] = {k: statistics.median(r[key][k] for r in runs) for k in value}
+        else:
+            out[key] = statistics.median(r[key] for r in runs)
+    return out
+
+
 def _kernel_rx_ns(ancillary) -> int:
     """The SCM_TIMESTAMPNS of a recvmsg: when the kernel queued the datagram (wall clock)."""
     for level, kind, data in ancillary:
@@ -433,6 +456,8 @@ def main() -> int:
     ap.add_argument("--config", type=Path, default=ROOT / "config" / "f16.yaml")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--live-s", type=float, default=30.0)
+    ap.add_argument("--live-repeat", type=int, default=3,
+                    help="live runs, each followed by one of the floor's (medians reported)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "bench_daemon.json")
     args = ap.parse_args()
     from companion.service.config import load_config
@@ -453,8 +478,7 @@ def main() -> int:
                 args.repeat),
             "output_step": bench_output_step(path, config),
             "startup": bench_startup(args.config, max(3, args.repeat // 2)),
-            "live": bench_live(path, args.config, args.live_s),
-            "live_floor": bench_live(path, None, args.live_s),
+            **bench_live_repeated(path, args.config, args.live_s, args.live_repeat),
             "jitter": bench_jitter(args.config),
         }
     results["targets"] = {
@@ -464,10 +488,12 @@ def main() -> int:
     for name in ("replay", "replay_no_gpws"):
         _print_replay(name, results[name])
     rt = lv["round_trip_ms"]
-    print(f"live: latency p50 {lv['latency_ms']['p50']:.3f} ms, p99 {lv['latency_ms']['p99']:.3f}"
-          f" ms (n={lv['outputs_timed']}; to the harness reading it: p50 {rt['p50']:.3f} ms, "
-          f"p99 {rt['p99']:.3f} ms); CPU {100 * lv['cpu_share_of_one_core']:.1f} % of one "
-          f"core; RSS {lv['rss_mb']:.1f} MB (max {lv['rss_max_mb']:.1f})")
+    p99s = ", ".join(f"{r['latency_ms']['p99']:.3f}" for r in lv["runs"])
+    print(f"live (median of {len(lv['runs'])} runs of {args.live_s:g} s): latency p50 "
+          f"{lv['latency_ms']['p50']:.3f} ms, p99 {lv['latency_ms']['p99']:.3f} ms (runs: {p99s}; "
+          f"to the harness reading it: p50 {rt['p50']:.3f} ms, p99 {rt['p99']:.3f} ms); CPU "
+          f"{100 * lv['cpu_share_of_one_core']:.1f} % of one core; RSS {lv['rss_mb']:.1f} MB "
+          f"(max {lv['rss_max_mb']:.1f})")
     fl, flr = results["live_floor"]["latency_ms"], results["live_floor"]["round_trip_ms"]
     print(f"  floor (a Python responder answering every 10th IMU datagram): p50 "
           f"{fl['p50']:.3f} ms, p99 {fl['p99']:.3f} ms (round trip p50 {flr['p50']:.3f} ms, "
