@@ -325,8 +325,8 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
     return {
         "duration_s": duration_s,
         "outputs_timed": len(latencies),
-        "latency_ms": _percentiles_ms(latencies),
-        "round_trip_ms": _percentiles_ms(round_trips),
+        "latency_ms": _percentiles(latencies, 1e3),
+        "round_trip_ms": _percentiles(round_trips, 1e3),
         "cpu_share_of_one_core": (cpu1[0] - cpu0[0]) / (cpu1[1] - cpu0[1]),
         "rss_mb": rss / 1e6,
         "rss_max_mb": rss_max / 1e6,
@@ -379,13 +379,14 @@ def _kernel_rx_ns(ancillary) -> int:
     raise RuntimeError("no SCM_TIMESTAMPNS on a datagram")
 
 
-def _percentiles_ms(xs_s: list[float]) -> dict:
-    ms = sorted(x * 1e3 for x in xs_s)
+def _percentiles(xs: list[float], scale: float = 1.0) -> dict:
+    """p50, p90, p99 and max of ``xs`` times ``scale`` (nearest rank, no interpolation)."""
+    v = sorted(x * scale for x in xs)
 
     def pct(p: float) -> float:
-        return ms[min(len(ms) - 1, int(p / 100 * len(ms)))]
+        return v[min(len(v) - 1, int(p / 100 * len(v)))]
 
-    return {"p50": pct(50), "p90": pct(90), "p99": pct(99), "max": ms[-1]}
+    return {"p50": pct(50), "p90": pct(90), "p99": pct(99), "max": v[-1]}
 
 
 def bench_output_step(path: Path, config, evict_mb: int = 64) -> dict:
@@ -414,13 +415,12 @@ def bench_output_step(path: Path, config, evict_mb: int = 64) -> dict:
             t = time.perf_counter()
             engine.handle(frame, stamp)
             if sent:
-                steps.append((sent[0] - t) * 1e6)
+                steps.append((sent[0] - t) * 1e6)  # us
                 imu_since = 0
             engine.drain()
             engine.write_log()
-        steps.sort()
-        out[mode] = {"p50_us": steps[len(steps) // 2], "p99_us": steps[int(0.99 * len(steps))],
-                     "n": len(steps)}
+        q = _percentiles(steps)
+        out[mode] = {"p50_us": q["p50"], "p99_us": q["p99"], "n": len(steps)}
     return {"evict_mb": evict_mb, **out}
 
 

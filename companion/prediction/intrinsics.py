@@ -264,7 +264,7 @@ class _SettlingPath:
     the angle coefficients on the grid's basis and the blend weights; ``result`` is set
     where no integral is needed (zero speed, no turn departing from its helix)."""
 
-    __slots__ = ("coef", "coef_rows", "grid", "k", "result", "speed", "trends", "wk")
+    __slots__ = ("coef_rows", "grid", "k", "result", "speed", "trends", "wk")
 
     def __init__(self, grid: HorizonGrid, vel_ned_mps, turns, weights) -> None:
         k = len(turns)
@@ -309,7 +309,6 @@ class _SettlingPath:
             if ta != 0.0 and ts > 0.0 and ts != TREND_S:
                 trends.append((i, ta, ts))
         self.coef_rows = chi_rows + gam_rows
-        self.coef = None
         self.trends = trends
         self.wk = weights
 
@@ -317,10 +316,8 @@ class _SettlingPath:
         """Grid columns [a, b) of the angles and unit tangents (column by column: any
         split gives the same numbers)."""
         grid, k = self.grid, self.k
-        if self.coef is None:
-            self.coef = np.array(self.coef_rows)
         ang = grid._ang[:2 * k, a:b]  # chi rows, then gamma rows
-        np.matmul(self.coef, grid.basis[:, a:b], out=ang)
+        np.matmul(np.array(self.coef_rows), grid.basis[:, a:b], out=ang)
         for i, ta, ts in self.trends:
             tf = grid.trend_factor(ts, a, b)
             tf *= ta

@@ -108,10 +108,7 @@ class Daemon:
         self._reload = False
         self._errors = 0
         self._rx_ns = 0  # when the datagram being handled was read
-        self._rehearse_lead_us = float(config["output"]["rehearsal_lead_ms"]) * 1e3
-        self._rehearsal = None  # made at the first rehearsal (see _rehearse)
-        self._rehearsed_for: int | None = None
-        self._rehearsal_failed = False
+        self._configure_rehearsal(config)
         self.rehearsals = 0
         self._latency_ns: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
         self._gc_runs = 0
@@ -209,10 +206,7 @@ class Daemon:
         setup_logging(new["logging"]["level"])
         self.engine = engine
         self.config = new
-        self._rehearse_lead_us = float(new["output"]["rehearsal_lead_ms"]) * 1e3
-        self._rehearsal = None  # made again for the new config
-        self._rehearsed_for = None
-        self._rehearsal_failed = False
+        self._configure_rehearsal(new)
         log.info("reload: config %s applied (pipeline restarted)", path or "<defaults>")
         self.notifier.ready(self.status_text())
 
@@ -341,6 +335,14 @@ class Daemon:
                         log.info("rejected: %s", counters["rejected"])
                     next_log = now + status_interval
         return self.shutdown()
+
+    def _configure_rehearsal(self, config: Config) -> None:
+        """Rehearsals as ``config`` says (at start and reload); the private pipeline is
+        made again by the first ``_rehearse``, for this config."""
+        self._rehearse_lead_us = float(config["output"]["rehearsal_lead_ms"]) * 1e3
+        self._rehearsal = None
+        self._rehearsed_for: int | None = None
+        self._rehearsal_failed = False
 
     def _rehearsal_due_s(self) -> float:
         """Monotonic time at which to rehearse the next output step

@@ -38,12 +38,12 @@ class Rehearsal:
         self._encoder = Encoder(int(config["vehicle"]["system_id"]))
         self._dt_us = round(1e6 / rate_hz)
         self._t_us = 0
-        self._speed = v = max(_SPEED_MPS, 2.0 * pp.prediction.min_speed_mps)
+        self._speed_mps = v = max(_SPEED_MPS, 2.0 * pp.prediction.min_speed_mps)
         w = _TURN_RATE_RADPS
         bank = math.atan(v * w / G_MPS2)
-        self._bank = bank
-        self._accel = (0.0, 0.0, -math.hypot(v * w, G_MPS2))
-        self._gyro = (0.0, w * math.sin(bank), w * math.cos(bank))
+        self._bank_rad = bank
+        self._accel_body_mps2 = (0.0, 0.0, -math.hypot(v * w, G_MPS2))
+        self._gyro_body_radps = (0.0, w * math.sin(bank), w * math.cos(bank))
         for _ in range(4 * self._pipeline.lag_samples + 8):
             pred = self.run()
         if pred is None or pred.status is not Status.OK:
@@ -53,15 +53,15 @@ class Rehearsal:
         """One output step of the canned turn (its trajectory packed, then dropped)."""
         self._t_us += self._dt_us
         t = self._t_us
-        v, w = self._speed, _TURN_RATE_RADPS
+        v, w = self._speed_mps, _TURN_RATE_RADPS
         psi = w * t * 1e-6
         radius = v / w
         p = self._pipeline
-        p.push_attitude(AttitudeSample(t, (self._bank, 0.0, math.remainder(psi, math.tau))))
+        p.push_attitude(AttitudeSample(t, (self._bank_rad, 0.0, math.remainder(psi, math.tau))))
         p.push_position(PositionSample(
             t, (radius * math.sin(psi), radius * (1.0 - math.cos(psi)), -1000.0),
             (v * math.cos(psi), v * math.sin(psi), 0.0)))
-        pred = p.push_imu(ImuSample(t, self._accel, self._gyro))
+        pred = p.push_imu(ImuSample(t, self._accel_body_mps2, self._gyro_body_radps))
         if pred is not None and pred.status is Status.OK:
             self._encoder.trajectory(pred, trajectory_points(pred))
         return pred
