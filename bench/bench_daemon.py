@@ -325,6 +325,7 @@ def bench_live(path: Path, config_path: Path | None, duration_s: float) -> dict:
     return {
         "duration_s": duration_s,
         "outputs_timed": len(latencies),
+        "latencies_s": latencies,  # for the pooled percentiles; not written out
         "latency_ms": _percentiles(latencies, 1e3),
         "round_trip_ms": _percentiles(round_trips, 1e3),
         "cpu_share_of_one_core": (cpu1[0] - cpu0[0]) / (cpu1[1] - cpu0[1]),
@@ -351,12 +352,18 @@ def _tx_stamp_ns(sock: socket.socket) -> int | None:
 def bench_live_repeated(path: Path, config_path: Path, duration_s: float, repeat: int) -> dict:
     """``bench_live`` of the daemon and of the floor, alternating, ``repeat`` times each:
     {"live": ..., "live_floor": ...}, each the median of every number over its runs,
-    with the runs under "runs"."""
+    with the runs under "runs" and the latency percentiles of all runs' outputs together
+    under "latency_ms_pooled" (one 30 s run's p99 is its 6th-worst output)."""
     runs: dict[str, list[dict]] = {"live": [], "live_floor": []}
     for _ in range(max(1, repeat)):
         runs["live"].append(bench_live(path, config_path, duration_s))
         runs["live_floor"].append(bench_live(path, None, duration_s))
-    return {name: {**_median_of(rs), "runs": rs} for name, rs in runs.items()}
+    out = {}
+    for name, rs in runs.items():
+        pooled = [x for r in rs for x in r.pop("latencies_s")]
+        out[name] = {**_median_of(rs), "latency_ms_pooled": _percentiles(pooled, 1e3),
+                     "runs": rs}
+    return out
 
 
 def _median_of(runs: list[dict]) -> dict:
@@ -489,8 +496,11 @@ def main() -> int:
         _print_replay(name, results[name])
     rt = lv["round_trip_ms"]
     p99s = ", ".join(f"{r['latency_ms']['p99']:.3f}" for r in lv["runs"])
+    pooled = lv["latency_ms_pooled"]
     print(f"live (median of {len(lv['runs'])} runs of {args.live_s:g} s): latency p50 "
           f"{lv['latency_ms']['p50']:.3f} ms, p99 {lv['latency_ms']['p99']:.3f} ms (runs: {p99s}; "
+          f"all {sum(r['outputs_timed'] for r in lv['runs'])} outputs together: p50 "
+          f"{pooled['p50']:.3f} ms, p99 {pooled['p99']:.3f} ms; "
           f"to the harness reading it: p50 {rt['p50']:.3f} ms, p99 {rt['p99']:.3f} ms); CPU "
           f"{100 * lv['cpu_share_of_one_core']:.1f} % of one core; RSS {lv['rss_mb']:.1f} MB "
           f"(max {lv['rss_max_mb']:.1f})")
