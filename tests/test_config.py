@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -209,3 +210,46 @@ def test_missing_config_file_is_exit_2(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "nope.yaml: cannot read" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_config_file_that_is_not_utf8_is_exit_2_naming_the_line(tmp_path: Path) -> None:
+    bad = tmp_path / "latin1.yaml"
+    bad.write_bytes(b"schema_version: 1\n# caf\xe9\nvehicle: {system_id: 2}\n")
+    proc = _cli("check-config", str(bad))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert f"{bad}: line 2: byte 0xe9 is not UTF-8" in proc.stderr
+
+
+def test_integer_keys_written_as_integral_floats_are_ints() -> None:
+    """``system_id: 3.0`` is accepted as 3 and stored as the int: it goes into packed
+    MAVLink fields, which refuse a float."""
+    config = load_config(text="schema_version: 1.0\nvehicle: {system_id: 3.0}\n"
+                              "link: {component_id: 190.0}\n")
+    assert type(config["vehicle"]["system_id"]) is int and config["vehicle"]["system_id"] == 3
+    assert type(config["link"]["component_id"]) is int
+    assert type(config.values["schema_version"]) is int
+
+
+def test_check_config_opens_the_terrain_file_as_run_does(tmp_path: Path) -> None:
+    dem = tmp_path / "dem.npz"
+    dem.write_bytes(b"PK\x03\x04truncated")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"schema_version: 1\nterrain:\n  source: grid\n  grid_file: {dem}\n")
+    proc = _cli("check-config", "--quiet", str(cfg))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert f"{dem}: cannot read as .npz" in proc.stderr
+
+
+def test_run_refuses_a_prediction_log_it_cannot_open_with_exit_2(tmp_path: Path) -> None:
+    (tmp_path / "afile").write_text("")
+    port = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    port.bind(("127.0.0.1", 0))
+    url = f"udpin:127.0.0.1:{port.getsockname()[1]}"
+    port.close()
+    proc = _cli("run", "--link", url, "--predictions", str(tmp_path / "afile" / "p.jsonl"))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "output.predictions_path" in proc.stderr and "cannot open the prediction log" \
+        in proc.stderr

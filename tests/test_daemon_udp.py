@@ -259,3 +259,56 @@ def test_terrain_alert_goes_out_as_statustext_and_collision(tmp_path: Path) -> N
     lines = [json.loads(x) for x in live.read_text().splitlines()]
     assert {r["alert"] for r in lines if r["status"] == "ok"} == {"warning"}
     assert d.log_has("alert: none -> warning")
+
+
+def test_sighup_rejects_what_it_cannot_apply_keeps_running_and_applies_the_rest(
+        tmp_path: Path) -> None:
+    """A reload to a config that is not UTF-8, to a damaged terrain file or to a prediction
+    log that cannot be opened is rejected with the reason, and the old config (and log)
+    kept; a good one then applies its new status interval too."""
+    log = tmp_path / "turn.tlog"
+    write_turn_tlog(log, duration_s=10.0, seed=23)
+    pred = tmp_path / "live.jsonl"
+    good = F16.read_text() + f"output:\n  predictions_path: {pred}\n"
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(good + "link:\n  status_interval_s: 60\n")
+    (tmp_path / "afile").write_text("")
+    damaged = tmp_path / "dem.npz"
+    damaged.write_bytes(b"PK\x03\x04truncated")
+    port = free_port()
+    d = DaemonProc(tmp_path, cfg, f"udpin:127.0.0.1:{port}")
+    sender = None
+    try:
+        assert d.wait_for(lambda: d.notified(b"READY=1")), "\n".join(d.stderr)
+        sender = _send(log, port, speed=1.0, background=True)
+        assert d.wait_for(lambda: d.log_has("prediction status: ok")), "\n".join(d.stderr)
+        bad = [
+            ((good + "# caf\xe9\n").encode("latin-1"), "is not UTF-8"),
+            ((good + f"terrain:\n  source: grid\n  grid_file: {damaged}\n").encode(),
+             "cannot read as .npz"),
+            (good.replace(str(pred), str(tmp_path / "afile" / "p.jsonl")).encode(),
+             "cannot open the prediction log"),
+        ]
+        for n, (text, reason) in enumerate(bad, start=1):
+            cfg.write_bytes(text)
+            d.proc.send_signal(signal.SIGHUP)
+            assert d.wait_for(lambda n=n: sum("reload rejected" in x for x in d.stderr) == n), \
+                "\n".join(d.stderr)
+            assert d.log_has(reason), reason
+            assert d.proc.poll() is None
+        lines_before = len(pred.read_text().splitlines())
+        cfg.write_text(good + "link:\n  status_interval_s: 0.5\n")
+        d.proc.send_signal(signal.SIGHUP)
+        assert d.wait_for(lambda: d.log_has(f"reload: config {cfg} applied"))
+        applied = len(d.stderr)
+        time.sleep(1.6)
+        assert sum("status: " in x for x in d.stderr[applied:]) >= 2, "\n".join(d.stderr)
+        assert d.stop(10.0) == 0
+    finally:
+        if sender is not None:
+            sender.kill()
+            sender.wait()
+        if d.proc.poll() is None:
+            d.proc.kill()
+    assert "Traceback" not in "\n".join(d.stderr)
+    assert len(pred.read_text().splitlines()) > lines_before  # the same log went on

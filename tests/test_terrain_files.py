@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import tifffile
@@ -227,3 +229,15 @@ def test_load_terrain_model_dispatches_on_source(tmp_path):
         load_terrain_model("lidar")
     with pytest.raises(TerrainFileError, match="unknown DEM format"):
         read_grid_file(tmp_path / "dem.asc")
+
+
+@pytest.mark.parametrize(("name", "data", "reason"), [
+    ("truncated.npz", b"PK\x03\x04truncated", "cannot read as .npz"),
+    ("garbage.npz", b"not a dem at all", "not an .npz file"),
+    ("garbage.tif", b"II*\x00garbage", "cannot read as TIFF"),
+])
+def test_a_damaged_dem_file_is_refused_naming_the_file(tmp_path, name, data, reason):
+    p = tmp_path / name
+    p.write_bytes(data)
+    with pytest.raises(TerrainFileError, match=re.escape(f"{p}: {reason}")):
+        read_grid_file(p)

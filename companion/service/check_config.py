@@ -1,4 +1,7 @@
-"""Validate a config file: print OK and the effective values, or every error (exit 2)."""
+"""Validate a config file: print OK and the effective values, or every error (exit 2).
+
+Beyond the keys, the files the config names are opened as ``run`` opens them: the
+terrain (a missing or damaged DEM) and the signing key (config.py's cross-checks)."""
 
 from __future__ import annotations
 
@@ -21,6 +24,15 @@ def main(args: argparse.Namespace) -> int:
         for line in exc.errors:
             print(line, file=sys.stderr)
         print(f"{len(exc.errors)} error{'s' if len(exc.errors) != 1 else ''}", file=sys.stderr)
+        return 2
+    from companion.service.engine import make_terrain
+    from companion.service.terrain_files import TerrainFileError
+
+    try:
+        make_terrain(config)
+    except TerrainFileError as exc:
+        print(f"{config.source}: terrain: {exc}", file=sys.stderr)
+        print("1 error", file=sys.stderr)
         return 2
     print(f"{config.source}: OK")
     if not args.quiet:

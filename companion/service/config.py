@@ -198,6 +198,14 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
+def _normalised(spec: Field, value: Any) -> Any:
+    """A value ``_check`` accepted, as the program uses it: an integer key written as an
+    integral float (``1.0``) becomes the int (it goes into packed MAVLink fields)."""
+    if spec.kind == "int" and isinstance(value, float):
+        return int(value)
+    return value
+
+
 def _check(spec: Field, value: Any) -> str | None:
     """None if ``value`` fits ``spec``, else the message (after 'key: ')."""
     if value is None:
@@ -294,7 +302,7 @@ def _merge_and_check(base: dict, user: Mapping, name: str) -> list[str]:
             if msg:
                 errors.append(f"{name}: {section}: {msg}")
             else:
-                base[section] = value
+                base[section] = _normalised(spec, value)
             continue
         if value is None:
             continue  # an empty section keeps the defaults
@@ -319,7 +327,7 @@ def _merge_and_check(base: dict, user: Mapping, name: str) -> list[str]:
             if msg:
                 errors.append(f"{name}: {section}.{key}: {msg}")
             else:
-                base.setdefault(section, {})[key] = v
+                base.setdefault(section, {})[key] = _normalised(spec[key], v)
     return errors
 
 
@@ -477,9 +485,13 @@ def load_config(path: str | Path | None = None, *, text: str | None = None,
         name = str(path) if path is not None else "<config>"
         if text is None:
             try:
-                text = Path(path).read_text()
+                text = Path(path).read_text(encoding="utf-8")
             except OSError as exc:
                 raise ConfigError([f"{name}: cannot read: {exc.strerror or exc}"]) from None
+            except UnicodeDecodeError as exc:
+                line = exc.object[:exc.start].count(b"\n") + 1
+                raise ConfigError([f"{name}: line {line}: byte 0x{exc.object[exc.start]:02x} "
+                                   "is not UTF-8 (save the file as UTF-8)"]) from None
         user, errors = _read_yaml(text, name)
         if user is not None:
             errors += _merge_and_check(values, user, name)

@@ -59,15 +59,25 @@ def _load(path: str | None, args: argparse.Namespace) -> Config:
     return load_config(path, overrides=overrides or None)
 
 
+class PredictionLogError(ValueError):
+    """The prediction log of the config cannot be opened (a config problem: exit 2)."""
+
+
 def _open_predlog(config: Config):
     from companion.service.predlog import PredictionLog
 
     out = config["output"]
-    if not out["predictions_path"]:
+    path = out["predictions_path"]
+    if not path:
         return None
-    return PredictionLog(out["predictions_path"], rotate_bytes=int(out["rotate_mib"] * (1 << 20)),
-                         keep=int(out["rotate_keep"]), log_cones=bool(out["log_cones"]),
-                         flush_interval_s=float(out["flush_interval_s"]))
+    try:
+        return PredictionLog(path, rotate_bytes=int(out["rotate_mib"] * (1 << 20)),
+                             keep=int(out["rotate_keep"]), log_cones=bool(out["log_cones"]),
+                             flush_interval_s=float(out["flush_interval_s"]))
+    except OSError as exc:
+        where = f": {exc.filename}" if exc.filename and str(exc.filename) != str(path) else ""
+        raise PredictionLogError(f"output.predictions_path: {path}: cannot open the prediction "
+                                 f"log ({exc.strerror or exc}{where})") from None
 
 
 class Daemon:
@@ -189,17 +199,22 @@ class Daemon:
         if new["vehicle"]["system_id"] != old["vehicle"]["system_id"]:
             log.warning("reload: vehicle.system_id changes our own HEARTBEAT system id only "
                         "at the next restart")
+        predlog = self.predlog
         try:
             engine = Engine(new, send=self._send_now)
-        except ValueError as exc:  # TerrainFileError: a DEM that cannot be read
+            if new["output"] != old["output"]:
+                if predlog is not None:
+                    predlog.flush()  # so that a log reopened on the same file appends after it
+                predlog = _open_predlog(new)
+        except (ValueError, OSError) as exc:  # TerrainFileError, PredictionLogError
             log.error("reload: %s", exc)
             log.error("reload rejected: keeping the running config")
             self.notifier.ready(self.status_text())
             return
-        if new["output"] != old["output"]:
+        if predlog is not self.predlog:
             if self.predlog is not None:
                 self.predlog.close()
-            self.predlog = _open_predlog(new)
+            self.predlog = predlog
         engine.predlog = self.predlog
         if self.engine.origin is not None:  # GPS_GLOBAL_ORIGIN may not come again
             engine.handle_origin(*self.engine.origin)
@@ -293,6 +308,11 @@ class Daemon:
             if self._reload:
                 self._reload = False
                 self.reload()
+                v = self.config.values
+                hb_interval = 1.0 / float(v["link"]["heartbeat_rate_hz"])
+                status_interval = float(v["link"]["status_interval_s"])
+                next_hb = min(next_hb, time.monotonic() + hb_interval)
+                next_log = min(next_log, time.monotonic() + status_interval)
             now = time.monotonic()
             self._collect_garbage(now)
             now_us = time.monotonic_ns() // 1000
@@ -475,7 +495,7 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         daemon = Daemon(config, args)
-    except (LinkError, TerrainFileError, SigningKeyError) as exc:
+    except (LinkError, TerrainFileError, SigningKeyError, PredictionLogError) as exc:
         log.error("%s", exc)
         return 2
     except OSError as exc:

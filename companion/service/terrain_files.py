@@ -20,6 +20,8 @@ Formats
 from __future__ import annotations
 
 import re
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -68,13 +70,16 @@ def read_hgt(path: str | Path) -> tuple[int, int, np.ndarray]:
     row 0 the northern edge."""
     p = Path(path)
     lat, lon = parse_hgt_name(p.name)
-    size = p.stat().st_size
-    side = round((size / 2) ** 0.5)
-    if side not in HGT_SIZES or 2 * side * side != size:
-        raise TerrainFileError(
-            f"{p}: {size} bytes is neither a 1201 x 1201 (3 arc-second) nor a "
-            f"3601 x 3601 (1 arc-second) tile of int16")
-    raw = np.fromfile(p, dtype=">i2").reshape(side, side)
+    try:
+        size = p.stat().st_size
+        side = round((size / 2) ** 0.5)
+        if side not in HGT_SIZES or 2 * side * side != size:
+            raise TerrainFileError(
+                f"{p}: {size} bytes is neither a 1201 x 1201 (3 arc-second) nor a "
+                f"3601 x 3601 (1 arc-second) tile of int16")
+        raw = np.fromfile(p, dtype=">i2").reshape(side, side)
+    except OSError as e:
+        raise TerrainFileError(f"{p}: cannot read: {e.strerror or e}") from e
     heights = raw.astype(np.float32)
     heights[raw == HGT_VOID] = np.nan
     return lat, lon, heights
@@ -88,7 +93,10 @@ def load_srtm_dir(directory: str | Path,
     d = Path(directory)
     if not d.is_dir():
         raise TerrainFileError(f"{d}: not a directory")
-    files = sorted(f for f in d.iterdir() if f.is_file() and _HGT_NAME.match(f.name))
+    try:
+        files = sorted(f for f in d.iterdir() if f.is_file() and _HGT_NAME.match(f.name))
+    except OSError as e:
+        raise TerrainFileError(f"{d}: cannot list: {e.strerror or e}") from e
     if bounds_deg is not None:
         lat_min, lat_max, lon_min, lon_max = bounds_deg
         keep = []
@@ -140,7 +148,11 @@ def read_geotiff(path: str | Path) -> GeodeticGrid:
             transform = tag(TAG_MODEL_TRANSFORMATION)
             geokeys = _geokeys(tag(TAG_GEO_KEY_DIRECTORY))
             nodata = tag(TAG_GDAL_NODATA)
-    except (OSError, tifffile.TiffFileError) as e:
+    except TerrainFileError:
+        raise
+    except (OSError, ValueError, IndexError, NotImplementedError, tifffile.TiffFileError) as e:
+        # tifffile: ValueError / NotImplementedError for a compression or layout it cannot
+        # decode, IndexError for a file without pages
         raise TerrainFileError(f"{p}: cannot read as TIFF: {e}") from e
     if transform is not None and (scale is None or tie is None):
         raise TerrainFileError(f"{p}: rotated rasters (ModelTransformationTag) are not supported")
@@ -188,13 +200,20 @@ def read_npz(path: str | Path) -> GeodeticGrid:
     """A grid from an .npz with ``lat_deg`` (n,), ``lon_deg`` (m,), ``height_msl_m`` (n, m)."""
     p = Path(path)
     try:
+        with open(p, "rb") as f:
+            if f.read(4) != b"PK\x03\x04":  # else np.load reads it as a pickle
+                raise TerrainFileError(f"{p}: not an .npz file (no zip header)")
         with np.load(p, allow_pickle=False) as z:
             missing = [k for k in ("lat_deg", "lon_deg", "height_msl_m") if k not in z.files]
             if missing:
                 raise TerrainFileError(f"{p}: missing array(s) {', '.join(missing)}; "
                                        "expected lat_deg, lon_deg, height_msl_m")
             lat, lon, h = z["lat_deg"], z["lon_deg"], z["height_msl_m"]
-    except OSError as e:
+    except TerrainFileError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        # numpy's errors for a file that is not an .npz: ValueError (pickled or not
+        # numpy data), BadZipFile / EOFError / zlib.error (a truncated or damaged zip)
         raise TerrainFileError(f"{p}: cannot read as .npz: {e}") from e
     return _grid(p, lat, lon, h)
 
