@@ -312,3 +312,22 @@ def test_sighup_rejects_what_it_cannot_apply_keeps_running_and_applies_the_rest(
             d.proc.kill()
     assert "Traceback" not in "\n".join(d.stderr)
     assert len(pred.read_text().splitlines()) > lines_before  # the same log went on
+
+
+def test_a_second_daemon_on_the_same_udp_port_is_refused_not_silently_sharing(
+        tmp_path: Path) -> None:
+    """On Linux the last socket bound to a shared port gets the datagrams: a second
+    instance must fail to start instead of taking the running one's input."""
+    port = free_port()
+    first = Daemon(tmp_path, F16, port, tmp_path / "p1.jsonl")
+    try:
+        first.wait_for(lambda: first.notified(b"READY=1"))
+        second = subprocess.run(
+            [sys.executable, "-m", "companion.service.cli", "run", "--config", str(F16),
+             "--link", f"udpin:127.0.0.1:{port}"], capture_output=True, text=True, timeout=60)
+        assert second.returncode == 1
+        assert "Traceback" not in second.stderr
+        assert f"udpin:127.0.0.1:{port}: cannot listen: Address already in use" in second.stderr
+        assert first.proc.poll() is None
+    finally:
+        assert first.stop() < 1.0

@@ -275,3 +275,10 @@ def test_imu_fields_are_pymavlinks_values(inst: int) -> None:
     f = Decoder(1, 1, DecodeLimits(imu_instance=inst)).imu_fields(frame)
     assert f == (ref.time_usec, ref.xacc, ref.yacc, ref.zacc, ref.xgyro, ref.ygyro, ref.zgyro,
                  ref.fields_updated, ref.id)
+
+
+@pytest.mark.parametrize("t", [0, (1 << 53) + 1, (1 << 63), (1 << 64) - 1])
+def test_highres_imu_with_an_absurd_time_is_rejected_and_counted(t: int) -> None:
+    """0, or past 2255 as UNIX time: no clock; such a stamp must not reach the time ring."""
+    r, d = _decode_one(_pack(_imu(t=t)))
+    assert r is None and d.counters == {"HIGHRES_IMU.time_usec": 1} and d.rejected == 1

@@ -267,3 +267,47 @@ def test_backoff_doubles_with_jitter_up_to_its_bound() -> None:
     assert len({round(d, 6) for d in delays[-4:]}) == 4  # jittered, not in step
     b.reset()
     assert b.next_delay_s() <= 0.125
+
+
+def test_a_udp_listener_stops_sending_to_a_peer_silent_past_its_timeout() -> None:
+    """udpin answers every address it has heard from; one silent for
+    ``udp_peer_timeout_s`` is dropped (the last one heard always stays), and comes back
+    with its next datagram."""
+    from companion.link.connection import open_link
+
+    port = free_port()
+    link = open_link(f"udpin:127.0.0.1:{port}", source_system=1, source_component=191,
+                     udp_peer_timeout_s=0.3)
+    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    try:
+        for p in peers:
+            p.bind(("127.0.0.1", 0))
+            p.settimeout(0.2)
+
+        def heard(p: socket.socket) -> bool:
+            try:
+                return p.recv(64) == b"out"
+            except TimeoutError:
+                return False
+
+        def hear_from(p: socket.socket) -> None:
+            p.sendto(b"\x00", ("127.0.0.1", port))
+            deadline = time.monotonic() + 2.0
+            while not link.read() and time.monotonic() < deadline:
+                time.sleep(0.01)
+
+        hear_from(peers[0])
+        hear_from(peers[1])
+        link.write(b"out")
+        assert heard(peers[0]) and heard(peers[1])
+        time.sleep(0.4)
+        hear_from(peers[1])  # peers[0] stays silent past the timeout
+        link.write(b"out")
+        assert heard(peers[1]) and not heard(peers[0])
+        hear_from(peers[0])  # and is back with its next datagram
+        link.write(b"out")
+        assert heard(peers[0]) and heard(peers[1])
+    finally:
+        link.close()
+        for p in peers:
+            p.close()

@@ -25,11 +25,14 @@ class Link:
     """An open link: ``fileno()`` for select, ``read()`` (non-blocking, b"" when
     nothing is waiting), ``write(packet)``, ``close()``."""
 
-    def __init__(self, url: LinkUrl, *, source_system: int, source_component: int) -> None:
+    def __init__(self, url: LinkUrl, *, source_system: int, source_component: int,
+                 udp_peer_timeout_s: float = 0.0) -> None:
         self.url = url
         kwargs = {"source_system": source_system, "source_component": source_component,
                   "dialect": "common",
                   "retries": 0}  # tcp: one connect attempt, no sleeps (reconnect.py retries)
+        if url.scheme == "udpin":
+            _claim_udp_port(url)
         old_timeout = socket.getdefaulttimeout()
         try:
             if url.scheme == "serial":
@@ -51,8 +54,16 @@ class Link:
         if isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM:
             try:
                 port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+                if url.scheme == "udpin":
+                    # pymavlink binds with SO_REUSEADDR, which lets a second program bind
+                    # the same port and take every datagram; without it, its bind fails
+                    port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
             except OSError:
                 pass
+        if url.scheme == "udpin" and udp_peer_timeout_s > 0:
+            # pymavlink sends to every address heard from; one silent this long is dropped
+            # (it keeps the last), and comes back with its next datagram
+            self._conn.timeout = udp_peer_timeout_s
         self.is_listener = url.scheme in ("udpin", "tcpin")
 
     def fileno(self) -> int:
@@ -97,5 +108,22 @@ class Link:
             pass
 
 
-def open_link(url: str, *, source_system: int, source_component: int) -> Link:
-    return Link(parse_url(url), source_system=source_system, source_component=source_component)
+def _claim_udp_port(url: LinkUrl) -> None:
+    """Raise if another socket already listens on ``url``'s UDP address: pymavlink's
+    SO_REUSEADDR bind would share the port with it, and on Linux the last one bound gets
+    the datagrams, so one of the two would go silent without an error."""
+    host, _, port = url.target.rpartition(":")
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host or "0.0.0.0", int(port)))
+    except OSError as exc:
+        raise OSError(f"{url}: cannot listen: {exc.strerror or exc} (is another companion "
+                      "or MAVLink tool on that port?)") from None
+    finally:
+        probe.close()
+
+
+def open_link(url: str, *, source_system: int, source_component: int,
+              udp_peer_timeout_s: float = 0.0) -> Link:
+    return Link(parse_url(url), source_system=source_system, source_component=source_component,
+                udp_peer_timeout_s=udp_peer_timeout_s)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from companion.link.mav import mavlink
+from companion.link.timebase import MAX_TIME_US
 
 try:  # a C CRC; the pure-Python table below gives the same numbers, slower
     from fastcrc.crc16 import mcrf4xx as _fast_crc
@@ -436,7 +437,7 @@ class Decoder:
                     ("xacc", ax, amax), ("yacc", ay, amax), ("zacc", az, amax),
                     ("xgyro", gx, gmax), ("ygyro", gy, gmax), ("zgyro", gz, gmax))):
                 return None
-        if t == 0:
+        if t == 0 or t > MAX_TIME_US:
             self._reject("HIGHRES_IMU.time_usec")
             return None
         self.accepted["HIGHRES_IMU"] += 1

@@ -53,9 +53,11 @@ class ReconnectingLink:
     def __init__(self, url: str, *, source_system: int, source_component: int,
                  initial_s: float = 0.1, max_s: float = 5.0, rng: random.Random | None = None,
                  opener: Callable[..., Link] = open_link,
-                 on_change: Callable[[str, str], None] | None = None) -> None:
+                 on_change: Callable[[str, str], None] | None = None,
+                 udp_peer_timeout_s: float = 0.0) -> None:
         self._url = url
-        self._kw = {"source_system": source_system, "source_component": source_component}
+        self._kw = {"source_system": source_system, "source_component": source_component,
+                    "udp_peer_timeout_s": udp_peer_timeout_s}
         self._opener = opener
         self.backoff = Backoff(initial_s, max_s, rng or random.Random())
         self.on_change = on_change

@@ -20,6 +20,9 @@ from __future__ import annotations
 import enum
 
 UNIX_THRESHOLD_US = 1_000_000_000_000_000
+# The largest stamp taken as a time (2255-06-05 UNIX; float seconds still resolve 1 us):
+# above it a stamp is absurd, rejected by the decoder
+MAX_TIME_US = 1 << 53
 
 
 class ClockEvent(enum.Enum):

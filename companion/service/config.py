@@ -82,6 +82,7 @@ SCHEMA: dict[str, dict[str, Field] | Field] = {
         "state_rate_hz": _f(1, 200, "Hz"),
         "reconnect_initial_s": _f(0.01, 10, "s"),
         "reconnect_max_s": _f(0.1, 300, "s"),
+        "udp_peer_timeout_s": _f(0, 3600, "s"),
         "signing_key_file": Field("str", nullable=True),
         "require_signed_input": Field("bool"),
         "signing_link_id": _i(0, 255),

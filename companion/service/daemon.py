@@ -99,7 +99,8 @@ class Daemon:
                                      source_component=lk["component_id"],
                                      initial_s=float(lk["reconnect_initial_s"]),
                                      max_s=float(lk["reconnect_max_s"]), opener=open_link,
-                                     on_change=self._link_changed)
+                                     on_change=self._link_changed,
+                                     udp_peer_timeout_s=float(lk["udp_peer_timeout_s"]))
         self.checker = None
         if lk["signing_key_file"]:
             from companion.link.signing import SignatureChecker, load_key
@@ -196,6 +197,9 @@ class Daemon:
                 log.warning("reload: link.%s changed: input checking and reconnects follow it "
                             "at the next restart (our output is signed per the new config)",
                             key)
+        if new["link"]["udp_peer_timeout_s"] != old["link"]["udp_peer_timeout_s"]:
+            log.warning("reload: link.udp_peer_timeout_s changed: takes effect at the next "
+                        "restart")
         if new["vehicle"]["system_id"] != old["vehicle"]["system_id"]:
             log.warning("reload: vehicle.system_id changes our own HEARTBEAT system id only "
                         "at the next restart")
