@@ -126,7 +126,8 @@ def main() -> int:
     flight_s = args.minutes * 60
     last_status = statuses[-1] if statuses else ""
     stopping = next((line for line in reversed(d.stderr) if "stopping:" in line), "")
-    rejected = next((line for line in reversed(d.stderr) if " rejected: " in line), "")
+    rejected = next((line for line in reversed(d.stderr)
+                     if " dropped messages by reason: " in line), "")
     reset_lines = [line.split("reset: ", 1)[1] for line in d.stderr if "reset: " in line]
     reasons: dict[str, int] = {}
     for line in reset_lines:
@@ -153,6 +154,7 @@ def main() -> int:
         "counters": {"predictions": grab("predictions", stopping),
                      "resets": grab("resets", stopping),
                      "rejected": grab("rejected", stopping),
+                     "ignored": grab("ignored", stopping),
                      "bad_frames": grab("bad frames", stopping)},
         "final_status": last_status[-400:], "stopping_line": stopping[-400:],
         "rejected_line": rejected[-400:], "reset_reasons": reasons,

@@ -302,7 +302,10 @@ def test_sighup_rejects_what_it_cannot_apply_keeps_running_and_applies_the_rest(
         assert d.wait_for(lambda: d.log_has(f"reload: config {cfg} applied"))
         applied = len(d.stderr)
         time.sleep(1.6)
-        assert sum("status: " in x for x in d.stderr[applied:]) >= 2, "\n".join(d.stderr)
+        status = [x for x in d.stderr[applied:] if "status: " in x]
+        assert len(status) >= 2, "\n".join(d.stderr)
+        # a clean stream: nothing rejected as bad (what is ignored is counted apart)
+        assert re.search(r"rejected 0, ignored \d+, bad frames 0", status[-1]), status[-1]
         assert d.stop(10.0) == 0
     finally:
         if sender is not None:

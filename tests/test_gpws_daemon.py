@@ -129,7 +129,7 @@ def test_reload_keeps_the_origin_that_the_autopilot_sent_once(dive: Path, tmp_pa
         try:
             d.wait_for(lambda: d.log_has("prediction status: ok"))
             d.proc.send_signal(signal.SIGHUP)
-            d.wait_for(lambda: d.log_has("applied (pipeline restarted)"))
+            d.wait_for(lambda: d.log_has("applied (pipeline restarted"))
             sender.wait(timeout=30)
         finally:
             sender.kill()

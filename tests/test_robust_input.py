@@ -166,6 +166,7 @@ def test_every_packet_duplicated_or_swapped_gives_the_clean_outputs(records) -> 
     assert [(t0, n, p) for _, t0, n, p in dup.traj] == key
     c = dup.engine.counters()["rejected"]
     assert c["HIGHRES_IMU.duplicate"] == 1200 and c["ATTITUDE.time_not_increasing"] == 300
+    assert dup.engine.imu_samples_used == clean.engine.imu_samples_used  # the status's rate
     # swapped neighbours: late IMU samples are dropped (counted), the rest goes on
     assert sw.engine.counters()["resets"] == {} and sw.all_finite()
     assert sw.engine.counters()["rejected"].get("HIGHRES_IMU.out_of_order", 0) > 0

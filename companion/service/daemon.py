@@ -226,7 +226,8 @@ class Daemon:
         self.engine = engine
         self.config = new
         self._configure_rehearsal(new)
-        log.info("reload: config %s applied (pipeline restarted)", path or "<defaults>")
+        log.info("reload: config %s applied (pipeline restarted, its counters from 0)",
+                 path or "<defaults>")
         self.notifier.ready(self.status_text())
 
     # --- status -------------------------------------------------------------------
@@ -237,7 +238,8 @@ class Daemon:
     def status_text(self) -> str:
         e = self.engine
         c = e.counters()
-        rejected = sum(c["rejected"].values())
+        bad = e.decoder.rejected  # readings of our vehicle rejected as bad
+        ignored = sum(c["rejected"].values()) - bad  # other systems, duplicates, superseded
         state = "waiting for the vehicle" if e.last_imu_rx_us is None else \
             f"prediction {e.last_status.value if e.last_status else 'none'}"
         if self.link.state != "up":
@@ -246,7 +248,7 @@ class Daemon:
             state += f", DEGRADED ({e.degraded})"
         text = (f"link {self.link.url}: {state}; imu {self._imu_rate:.1f} Hz, "
                 f"out {self._out_rate:.1f} Hz; predictions {c['predictions']}, "
-                f"resets {sum(c['resets'].values())}, rejected {rejected}, "
+                f"resets {sum(c['resets'].values())}, rejected {bad}, ignored {ignored}, "
                 f"bad frames {self.framer.counters.bad_crc}")
         if self.checker is not None:
             k = self.checker
@@ -341,7 +343,7 @@ class Daemon:
                 self.predlog.maybe_flush(now)
             if now >= next_notify or now >= next_log:
                 c = self.engine
-                imu = c.decoder.accepted["HIGHRES_IMU"]
+                imu = c.imu_samples_used
                 out = c.predictions
                 dt = now - rate_t
                 if dt > 0:
@@ -356,7 +358,7 @@ class Daemon:
                     log.info("status: %s", text)
                     counters = c.counters()
                     if counters["rejected"]:
-                        log.info("rejected: %s", counters["rejected"])
+                        log.info("dropped messages by reason: %s", counters["rejected"])
                     next_log = now + status_interval
         return self.shutdown()
 

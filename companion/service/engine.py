@@ -444,6 +444,14 @@ class Engine:
                 write(pred)
             self._to_log.clear()
 
+    @property
+    def imu_samples_used(self) -> int:
+        """HIGHRES_IMU readings that went on to the time base: the decoder's accepted ones
+        without the duplicates and late ones dropped here."""
+        c = self.decoder.counters
+        return (self.decoder.accepted["HIGHRES_IMU"] - c["HIGHRES_IMU.duplicate"]
+                - c["HIGHRES_IMU.out_of_order"])
+
     def counters(self) -> dict[str, Any]:
         return {
             "predictions": self.predictions,
