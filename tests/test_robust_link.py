@@ -311,3 +311,30 @@ def test_a_udp_listener_stops_sending_to_a_peer_silent_past_its_timeout() -> Non
         link.close()
         for p in peers:
             p.close()
+
+
+def test_a_tcp_autopilot_that_comes_up_after_us_is_waited_for(tmp_path: Path) -> None:
+    """A mavlink-router that starts after the companion: the link is not there at start,
+    the daemon still starts (READY, DOWN in its status), retries with backoff and
+    predicts once the server listens."""
+    records = _records(tmp_path, 4.0)
+    port = free_port(socket.SOCK_STREAM)
+    cfg = write_config(tmp_path / "c.yaml", link=LINK)
+    d = DaemonProc(tmp_path, cfg, f"tcp:127.0.0.1:{port}")
+    server = None
+    try:
+        assert d.wait_for(d.ready, 20), "\n".join(d.stderr)
+        assert d.log_has("not there at start")
+        time.sleep(1.0)
+        assert d.proc.poll() is None
+        assert any("down" in s.lower() for s in d.statuses())
+        server = TcpServer(port)
+        conn = server.accept()
+        server.play(conn, records[:900], 4.0)
+        assert d.wait_for(lambda: _predictions(d) > 5, 5), d.statuses()[-3:]
+        conn.close()
+    finally:
+        assert d.stop() == 0
+        if server is not None:
+            server.srv.close()
+    assert "Traceback" not in "\n".join(d.stderr)

@@ -6,19 +6,26 @@ link goes DOWN, and ``poll(now_s)`` reopens it after a delay that starts at
 random factor in [0.75, 1.25] (jitter: several companions on one bus do not retry in
 step). While DOWN, ``fileno()`` is None so the caller's select() sleeps until
 ``next_attempt_s`` (no busy loop). The backoff starts over once a reopened link has
-delivered data. A UDP listener never goes down on its own: a peer that went away is a
-silent link, which the engine reports (``Engine.poll``).
+delivered data. A TCP or serial link that is not there at start is retried the same
+way (``WAITED_FOR_AT_START``). A UDP listener never goes down on its own: a peer that
+went away is a silent link, which the engine reports (``Engine.poll``).
 """
 
 from __future__ import annotations
 
 import logging
 import random
+import time
 from collections.abc import Callable
 
 from companion.link.connection import Link, open_link
+from companion.link.url import parse_url
 
 log = logging.getLogger("companion")
+
+# Links that may come up after us (a mavlink-router's TCP server, a USB serial adapter
+# still enumerating): not there at start, they are retried like a lost one
+WAITED_FOR_AT_START = ("tcp", "serial")
 
 
 class Backoff:
@@ -61,8 +68,7 @@ class ReconnectingLink:
         self._opener = opener
         self.backoff = Backoff(initial_s, max_s, rng or random.Random())
         self.on_change = on_change
-        self.link: Link | None = opener(url, **self._kw)  # the first open may raise
-        self.url = self.link.url
+        self.url = parse_url(url)  # a bad URL raises LinkError
         self.state = "up"
         self.reason = ""
         self.next_attempt_s = float("inf")
@@ -72,6 +78,18 @@ class ReconnectingLink:
         self.failed_attempts = 0
         self.last_outage_s: float | None = None
         self._fresh = False  # reopened, no data yet
+        try:
+            self.link: Link | None = opener(url, **self._kw)
+        except OSError as exc:
+            if self.url.scheme not in WAITED_FOR_AT_START:
+                raise  # a listener that cannot bind: the port or address is wrong
+            self.link = None
+            now_s = time.monotonic()
+            delay = self.backoff.next_delay_s()
+            self.state, self.reason = "down", str(exc)
+            self.lost_at_s, self.next_attempt_s = now_s, now_s + delay
+            log.warning("link %s not there at start: %s; retrying with backoff", self.url, exc)
+            self._changed(f"link {self.url} down ({exc}); retry in {delay:.1f} s")
 
     # --- transport ------------------------------------------------------------------
 
