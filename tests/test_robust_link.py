@@ -202,7 +202,9 @@ def test_a_tcp_reset_and_a_refusing_server_are_survived_with_backoff(tmp_path: P
         before = _predictions(d)
         server.play(conn, records[300:900], 4.0)
         assert d.wait_for(lambda: _predictions(d) > before + 5, 5), d.statuses()[-3:]
-        assert any("reconnects 4" in s for s in d.statuses())
+        # the STATUS is periodic (0.5 s): the newest may predate the 4th reconnect
+        assert d.wait_for(lambda: any("reconnects 4" in s for s in d.statuses()), 5), \
+            d.statuses()[-3:]
         print(f"tcp: reconnect after reset/close {[round(t, 3) for t in times]} s; after a "
               f"2 s refusal {back_s:.3f} s; CPU while down {cpu_rate:.3f} s/s")
         conn.close()
