@@ -183,7 +183,8 @@ def test_a_tcp_reset_and_a_refusing_server_are_survived_with_backoff(tmp_path: P
                 server.reset(conn)
             conn = server.accept()
             times.append(server.accepted[-1] - t_reset)
-        assert d.wait_for(lambda: d.log_has("reconnected"), 5)
+        # all three reconnects done (the third open may still be running after accept())
+        assert d.wait_for(lambda: sum("reconnected after" in x for x in d.stderr) == 3, 5)
         # the server goes away for 2 s: connects are refused, retried with backoff
         server.srv.close()
         server.reset(conn)
