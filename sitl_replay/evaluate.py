@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl_replay import scoring
+from sitl_replay.out_paths import output_file_problem
 from sitl_replay.predlog_read import PredictionLog, PredlogError, read_predictions
 from sitl_replay.scoring import PHASE_NAMES, ManeuverSpan, PhaseRule
 
@@ -284,6 +285,9 @@ def main(args: argparse.Namespace) -> int:
                 smoother = smoother_params_from_config(args.config)
             except (OSError, ValueError) as exc:
                 return _error(f"--config: {exc}")
+    problem = output_file_problem(args.json) if args.json else None
+    if problem:
+        return _error(f"--json {problem}")
     try:
         truth, log = load_inputs(args.truth, args.predictions)
     except (PredlogError, ValueError) as exc:
@@ -300,7 +304,10 @@ def main(args: argparse.Namespace) -> int:
     print()
     print(format_tables(ev))
     if args.json:
-        Path(args.json).write_text(json.dumps(ev.to_json(), indent=1) + "\n")
+        try:
+            Path(args.json).write_text(json.dumps(ev.to_json(), indent=1) + "\n")
+        except OSError as exc:
+            return _error(f"--json {args.json}: {exc.strerror or exc}")
         print(f"wrote {args.json}")
     if args.report:
         from sitl_replay import report

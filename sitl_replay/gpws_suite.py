@@ -45,6 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sitl_replay.out_paths import output_file_problem
+
 DEFAULT_MIN_LEAD_S = 10.0
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = {"f16": ROOT / "config" / "f16.yaml", "c172x": ROOT / "config" / "uav.yaml"}
@@ -503,6 +505,10 @@ def main(args: argparse.Namespace) -> int:
         if opt and not p.is_file():
             return _error(f"{opt}: no such config file")
         configs[ac] = p if p.is_file() else None
+    for flag, path in (("--json", args.json), ("--plot", args.plot)):
+        problem = output_file_problem(path) if path else None
+        if problem:  # before the run, not after it
+            return _error(f"{flag} {problem}")
     logging.getLogger("companion").setLevel(logging.ERROR)  # the replays' alert lines
     out_dir = Path(args.out)
     try:
@@ -549,11 +555,17 @@ def main(args: argparse.Namespace) -> int:
                 f"{d} missed+late {s[d]['missed'] + s[d]['late']} nuisances "
                 f"{s[d]['nuisance_alerts']}" for d in DETECTORS))
         plot = Path(args.plot) if args.plot else out_dir / "gpws_sweep.png"
-        plot_sweep(sweep, key_text, plot)
+        try:
+            plot_sweep(sweep, key_text, plot)
+        except OSError as exc:
+            return _error(f"--plot {plot}: {exc.strerror or exc}")
         print(f"wrote {plot}")
         report["sweep"] = {"key": key_text, "points": sweep}
     if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
+        try:
+            Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
+        except OSError as exc:
+            return _error(f"--json {args.json}: {exc.strerror or exc}")
         print(f"wrote {args.json}")
     return 0
 

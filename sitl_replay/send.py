@@ -17,6 +17,7 @@ minus schedule: p50, p99, max).
 from __future__ import annotations
 
 import argparse
+import math
 import select
 import socket
 import sys
@@ -37,6 +38,7 @@ from sitl_replay.tlog import (
     split_stream,
 )
 
+MIN_SPEED = 1e-3  # slower than this (a minute of log in 17 h) is a typo, not a replay
 SPIN_S = 0.0005  # busy-wait the last 0.5 ms before a deadline (select wakes ~50 µs late)
 START_LEAD_S = 0.02  # schedule starts this far after the first send is set up
 DRAIN_EVERY = 64  # at --speed 0, read replies every this many packets
@@ -336,8 +338,9 @@ def _error(msg: str) -> int:
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.speed < 0 or not np.isfinite(args.speed):
-        return _error(f"--speed must be >= 0, got {args.speed}")
+    if not (args.speed == 0 or MIN_SPEED <= args.speed < math.inf):
+        return _error(f"--speed must be 0 (as fast as possible) or within [{MIN_SPEED:g}, inf), "
+                      f"got {args.speed}")
     if args.linger_s < 0:
         return _error(f"--linger-s must be >= 0, got {args.linger_s}")
     try:
@@ -345,7 +348,8 @@ def main(args: argparse.Namespace) -> int:
     except LinkError as exc:
         return _error(str(exc))
     try:
-        records = read_tlog(args.tlog)
+        records = read_tlog(args.tlog, warn=lambda m: print(f"sitl-replay send: warning: {m}",
+                                                            file=sys.stderr))
     except FileNotFoundError:
         return _error(f"{args.tlog}: no such file")
     except (IsADirectoryError, PermissionError) as exc:

@@ -288,8 +288,10 @@ def main(args: argparse.Namespace) -> int:
         return _error("--maneuver NAME and --out DIR are required")
     if args.maneuver not in mv.MANEUVERS:
         return _error(f"unknown maneuver {args.maneuver!r}; known: {', '.join(mv.MANEUVERS)}")
+    if not args.imu_rate_hz > 0:
+        return _error("--imu-rate-hz must be > 0")
     ratio = args.sim_rate_hz / args.imu_rate_hz
-    if args.imu_rate_hz <= 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         return _error("--sim-rate-hz must be a positive integer multiple of --imu-rate-hz")
     if args.state_rate_hz <= 0 or (1e6 / args.state_rate_hz) % (1e6 / args.imu_rate_hz):
         return _error("--state-rate-hz must divide --imu-rate-hz")

@@ -16,7 +16,7 @@ decode what it frames).
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -103,33 +103,42 @@ def split_stream(buf: bytes) -> tuple[list[bytes], int, bytes]:
     return packets, junk, bytes(buf[i:])
 
 
-def iter_tlog(path: str | Path) -> Iterator[tuple[int, bytes]]:
+def iter_tlog(path: str | Path, warn: Callable[[str], None] | None = None
+              ) -> Iterator[tuple[int, bytes]]:
     """Yield (stamp unix µs, raw packet bytes) for each record of a tlog.
 
     Raises FileNotFoundError for a missing file and TlogError (naming the file and the
     byte offset) for a record whose stamp is not plausible UNIX µs, whose packet does
-    not start with a MAVLink magic, or that is cut short. An empty file yields nothing.
+    not start with a MAVLink magic, or that is cut short; with ``warn``, a cut-short
+    record (only the last can be) ends the log with ``warn(message)`` instead. An empty
+    file yields nothing.
     """
     path = Path(path)
     data = path.read_bytes()
-    yield from _iter_records(data, str(path))
+    yield from _iter_records(data, str(path), warn)
 
 
-def read_tlog(path: str | Path) -> list[tuple[int, bytes]]:
+def read_tlog(path: str | Path, warn: Callable[[str], None] | None = None
+              ) -> list[tuple[int, bytes]]:
     """All records of a tlog as a list (see ``iter_tlog``); raises TlogError if empty."""
-    records = list(iter_tlog(path))
+    records = list(iter_tlog(path, warn))
     if not records:
         raise TlogError(f"{path}: empty tlog (no records)")
     return records
 
 
-def _iter_records(data: bytes, name: str) -> Iterator[tuple[int, bytes]]:
+def _iter_records(data: bytes, name: str, warn: Callable[[str], None] | None = None
+                  ) -> Iterator[tuple[int, bytes]]:
     mv = memoryview(data)
     n = len(data)
     i = 0
     while i < n:
         if n - i < 8 + 3:
-            raise TlogError(f"{name}: truncated record at byte {i} ({n - i} bytes left)")
+            msg = f"{name}: truncated record at byte {i} ({n - i} bytes left)"
+            if warn is None:
+                raise TlogError(msg)
+            warn(f"{msg}: the end of the log is dropped")
+            return
         (stamp,) = _STAMP.unpack_from(data, i)
         if not _MIN_STAMP_US <= stamp < _MAX_STAMP_US:
             raise TlogError(f"{name}: record at byte {i}: stamp {stamp} is not UNIX-epoch "
@@ -139,9 +148,13 @@ def _iter_records(data: bytes, name: str) -> Iterator[tuple[int, bytes]]:
             raise TlogError(f"{name}: record at byte {i}: byte 0x{data[i + 8]:02x} is not "
                             f"a MAVLink magic (0xFD or 0xFE)")
         end = i + 8 + length
-        if end > n:
-            raise TlogError(f"{name}: record at byte {i}: packet of {length} bytes is "
-                            f"cut short ({n - i - 8} bytes left)")
+        if end > n:  # the last record: a recording cut off (a crash, a power loss)
+            msg = (f"{name}: record at byte {i}: packet of {length} bytes is cut short "
+                   f"({n - i - 8} bytes left)")
+            if warn is None:
+                raise TlogError(msg)
+            warn(f"{msg}: the end of the log is dropped")
+            return
         yield stamp, bytes(mv[i + 8:end])
         i = end
 

@@ -274,3 +274,12 @@ def test_predictions_read_off_the_truth_rows_score_zero(tmp_path: Path) -> None:
     for name, e in ev.err_pct.items():
         assert e.shape == (len(lines), len(HORIZONS_S))
         assert np.max(e) < 1e-9, name
+
+
+def test_cli_json_into_a_missing_directory_is_refused_before_scoring(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "sitl_replay.cli", "evaluate",
+                           "--truth", str(tmp_path / "t.csv"), "--predictions",
+                           str(tmp_path / "p.jsonl"), "--json", str(tmp_path / "no" / "x.json")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "--json" in proc.stderr and "is not a directory" in proc.stderr

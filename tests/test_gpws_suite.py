@@ -74,6 +74,8 @@ def test_alert_timeline_scores_leads_from_the_alert_that_lasts_to_the_impact() -
     ["--jobs", "0"],
     ["--config-f16", "/nonexistent/f16.yaml"],
     ["--aircraft", "c172x", "--scenarios", "gpws_dive_10deg"],
+    ["--json", "/nonexistent/dir/suite.json"],  # before the run, not after it
+    ["--sweep", "gpws.clearance_buffer_m=10,20", "--plot", "/nonexistent/dir/s.png"],
 ])
 def test_malformed_arguments_exit_2_with_a_message(argv, tmp_path, capsys) -> None:
     assert main(["gpws", "--out", str(tmp_path), *argv]) == 2

@@ -130,6 +130,23 @@ def test_replay_of_a_missing_or_empty_log_is_exit_2(tmp_path) -> None:
     assert "Traceback" not in proc.stderr
 
 
+def test_replay_of_a_log_without_our_imu_is_exit_2_naming_why(turn_log, tmp_path) -> None:
+    """A log whose HIGHRES_IMU is another system's: nothing predicted, said, exit 2."""
+    cfg = tmp_path / "other.yaml"
+    cfg.write_text("schema_version: 1\nvehicle: {system_id: 7}\n")
+    proc = _run(str(turn_log[0]), "--config", str(cfg), "--predictions", str(tmp_path / "p.jsonl"))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "nothing predicted: 0 HIGHRES_IMU of system 7" in proc.stderr
+
+
+def test_replay_with_a_bad_out_path_leaves_the_prediction_log_alone(turn_log, tmp_path) -> None:
+    keep = tmp_path / "keep.jsonl"
+    keep.write_text('{"keep": "me"}\n')
+    proc = _run(str(turn_log[0]), "--predictions", str(keep), "--out", str(tmp_path))
+    assert proc.returncode == 1 and "Is a directory" in proc.stderr
+    assert keep.read_text() == '{"keep": "me"}\n'
+
+
 def test_reboot_in_the_log_resets_and_recovers(tmp_path) -> None:
     """Two flights spliced: the second's boot time restarts at 60 s (time backwards)."""
     a, b = tmp_path / "a.tlog", tmp_path / "b.tlog"

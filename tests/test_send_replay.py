@@ -227,6 +227,32 @@ def test_bad_tlog_is_a_clear_error_with_exit_2(tmp_path: Path, content: bytes | 
     assert "bad.tlog" in proc.stderr
 
 
+def test_a_tlog_cut_short_in_its_last_record_is_sent_with_a_warning(tmp_path: Path) -> None:
+    """A recording cut off by a crash or a power loss: every whole record goes out."""
+    tlog = tmp_path / "flight.tlog"
+    stamps = write_test_tlog(tlog, duration_s=0.5)
+    data = tlog.read_bytes()
+    tlog.write_bytes(data[:-5])
+    echo = Echo(reply_every=10**9)
+    try:
+        proc = _run_send(tlog, echo.port, "--speed", "0", "--linger-s", "0.3")
+        time.sleep(0.1)
+    finally:
+        echo.close()
+    assert proc.returncode == 0, proc.stderr
+    assert "cut short" in proc.stderr and "the end of the log is dropped" in proc.stderr
+    assert len(echo.datagrams) == len(stamps) - 1
+
+
+@pytest.mark.parametrize("speed", ["1e-300", "-1", "inf", "nan"])
+def test_an_absurd_speed_is_a_usage_error(tmp_path: Path, speed: str) -> None:
+    tlog = tmp_path / "flight.tlog"
+    write_test_tlog(tlog, duration_s=0.1)
+    proc = _run_send(tlog, 9, "--speed", speed)
+    assert proc.returncode == 2 and "--speed must be" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
 def test_bad_link_url_is_a_usage_error(tmp_path: Path) -> None:
     tlog = tmp_path / "flight.tlog"
     write_test_tlog(tlog, duration_s=0.1)

@@ -67,6 +67,9 @@ def test_unwritable_output_directory_is_a_clear_error(tmp_path) -> None:
 def test_inconsistent_rates_are_a_usage_error(tmp_path) -> None:
     proc = _run("--maneuver", "C", "--out", str(tmp_path), "--sim-rate-hz", "500")
     assert proc.returncode == 2 and "multiple" in proc.stderr
+    proc = _run("--maneuver", "C", "--out", str(tmp_path), "--imu-rate-hz", "0")
+    assert proc.returncode == 2 and "--imu-rate-hz must be > 0" in proc.stderr
+    assert "Traceback" not in proc.stderr
 
 
 def test_list_names_every_maneuver() -> None:

@@ -44,13 +44,19 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
 
     data = Path(tlog).read_bytes()
     out_cfg = config["output"]
-    predlog = PredictionLog(predictions, rotate_bytes=1 << 62, keep=1,
-                            log_cones=bool(out_cfg["log_cones"]), flush_bytes=1 << 20,
-                            append=False)
-    engine = Engine(config, predlog=predlog, outputs=out_tlog is not None)
+    # the output tlog first: a bad --out must not have emptied an existing prediction log
+    out_f = Path(out_tlog).open("wb") if out_tlog is not None else None
+    try:
+        predlog = PredictionLog(predictions, rotate_bytes=1 << 62, keep=1,
+                                log_cones=bool(out_cfg["log_cones"]), flush_bytes=1 << 20,
+                                append=False)
+        engine = Engine(config, predlog=predlog, outputs=out_tlog is not None)
+    except BaseException:
+        if out_f is not None:
+            out_f.close()
+        raise
     frames = FrameCounters()
     hb_interval_us = int(1e6 / float(config["link"]["heartbeat_rate_hz"]))
-    out_f = Path(out_tlog).open("wb") if out_tlog is not None else None
     pack_stamp = struct.Struct(">Q").pack
     next_hb = None
     first = last = None
@@ -67,8 +73,9 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
             handle(frame, stamp)
             write_log()
             if first is None:
-                first = stamp
-            last = stamp
+                first = last = stamp
+            elif stamp > last:
+                last = stamp  # the span: first to latest (a damaged stamp can go back)
             if out_f is not None:
                 if next_hb is None or stamp >= next_hb:
                     engine.out.append(engine.heartbeat(stamp))
@@ -121,6 +128,13 @@ def main(args: argparse.Namespace) -> int:
         return 1
     if summary["messages"] == 0:
         print(f"{path}: no MAVLink messages found", file=sys.stderr)
+        return 2
+    if summary["lines"] == 0:
+        imu = summary["accepted"].get("HIGHRES_IMU", 0)
+        print(json.dumps(summary, sort_keys=True))
+        print(f"{path}: nothing predicted: {imu} HIGHRES_IMU of system "
+              f"{config['vehicle']['system_id']} in {summary['messages']} messages "
+              f"(vehicle.system_id, imu.instance_id)", file=sys.stderr)
         return 2
     log.info("replayed %d messages, %.1f s of log in %.2f s (%.0fx real time); "
              "%d predictions -> %s", summary["messages"], summary["log_span_s"],
