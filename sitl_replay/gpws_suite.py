@@ -193,7 +193,7 @@ def load_scenario_config(path: Path | None, npz: Path, overrides: dict):
 
     ov: dict[str, dict] = {k: dict(v) for k, v in overrides.items()}
     ov.setdefault("terrain", {}).update({"source": "grid", "grid_file": str(npz)})
-    return load_config(path, overrides=ov)
+    return load_config(path, overrides=ov, overrides_name="--set")
 
 
 def read_prediction_lines(path: Path) -> list[dict]:

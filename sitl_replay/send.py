@@ -363,6 +363,8 @@ def main(args: argparse.Namespace) -> int:
         records = [r for r in records if r[0] < t_end]
     if args.record is not None and not Path(args.record).parent.is_dir():
         return _error(f"--record {args.record}: directory does not exist")
+    if args.record is not None and Path(args.record).is_dir():
+        return _error(f"--record {args.record}: is a directory")
     try:
         result = send_records(records, args.link, speed=args.speed, record_path=args.record,
                               linger_s=args.linger_s, peer_timeout_s=args.peer_timeout_s,

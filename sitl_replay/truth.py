@@ -29,6 +29,7 @@ sim_rate_hz, speed_ref_mps, frame.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -232,7 +233,9 @@ def read_truth(path: str | Path) -> Truth:
     if missing_meta:
         raise TruthFormatError(f"{path}: metadata missing {missing_meta}")
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=n_head, dtype=np.float64, ndmin=2)
+        with warnings.catch_warnings():  # no rows: numpy warns, the check below says it
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=n_head, dtype=np.float64, ndmin=2)
     except ValueError as exc:
         raise TruthFormatError(f"{path}: malformed row ({exc})") from None
     if data.shape[0] == 0:

@@ -71,6 +71,19 @@ def test_write_changes_only_the_two_q_lines_and_keeps_comments(tmp_path: Path) -
     assert target.read_text().splitlines() == after
 
 
+def test_write_through_a_symlink_changes_the_file_it_points_to(tmp_path: Path) -> None:
+    real = tmp_path / "real.yaml"
+    shutil.copy(CONFIG, real)
+    link = tmp_path / "link.yaml"
+    link.symlink_to(real)
+    before = real.read_text()
+    proc = _tune(*FAST, "--write", str(link))
+    assert proc.returncode == 0, proc.stderr
+    assert link.is_symlink() and real.read_text() != before
+    q = _printed_q(proc.stdout)
+    assert yaml.safe_load(real.read_text())["smoother"]["accel_q"] == q["accel_q"]
+
+
 @pytest.mark.slow
 def test_noise_levels_come_from_the_config_file(tmp_path: Path) -> None:
     cfg = tmp_path / "noisy.yaml"

@@ -83,6 +83,11 @@ def test_malformed_arguments_exit_2_with_a_message(argv, tmp_path, capsys) -> No
     assert err.strip() and "Traceback" not in err
 
 
+def test_a_bad_set_is_reported_against_set(tmp_path, capsys) -> None:
+    assert main(["gpws", "--out", str(tmp_path), "--set", "gpws.no_such_key=3"]) == 2
+    assert "--set: gpws.no_such_key: unknown key" in capsys.readouterr().err
+
+
 def test_argparse_errors_exit_2_without_traceback(tmp_path) -> None:
     p = subprocess.run([sys.executable, "-m", "sitl_replay.cli", "gpws", "--out", str(tmp_path),
                         "--min-lead-s", "soon"], capture_output=True, text=True, timeout=60)

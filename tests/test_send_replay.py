@@ -244,6 +244,13 @@ def test_a_tlog_cut_short_in_its_last_record_is_sent_with_a_warning(tmp_path: Pa
     assert len(echo.datagrams) == len(stamps) - 1
 
 
+def test_a_record_path_that_is_a_directory_is_a_usage_error(tmp_path: Path) -> None:
+    tlog = tmp_path / "flight.tlog"
+    write_test_tlog(tlog, duration_s=0.1)
+    proc = _run_send(tlog, 9, "--speed", "0", "--record", str(tmp_path))
+    assert proc.returncode == 2 and f"--record {tmp_path}: is a directory" in proc.stderr
+
+
 @pytest.mark.parametrize("speed", ["1e-300", "-1", "inf", "nan"])
 def test_an_absurd_speed_is_a_usage_error(tmp_path: Path, speed: str) -> None:
     tlog = tmp_path / "flight.tlog"

@@ -472,8 +472,10 @@ def _defaults() -> dict:
 
 
 def load_config(path: str | Path | None = None, *, text: str | None = None,
-                overrides: Mapping[str, Mapping[str, Any]] | None = None) -> Config:
+                overrides: Mapping[str, Mapping[str, Any]] | None = None,
+                overrides_name: str = "--option") -> Config:
     """Defaults, then the file at ``path`` (or ``text``), then ``overrides``; all checked.
+    Errors in ``overrides`` are reported against ``overrides_name`` (the caller's flag).
 
     Raises ConfigError with every problem found."""
     values = _defaults()
@@ -500,7 +502,7 @@ def load_config(path: str | Path | None = None, *, text: str | None = None,
                 errors.append(f"{name}: schema_version: missing (this program reads "
                               f"schema_version: {SCHEMA_VERSION})")
     if overrides:
-        errors += _merge_and_check(values, overrides, "--option")
+        errors += _merge_and_check(values, overrides, overrides_name)
     if not errors:
         url_from_option = bool(overrides) and "url" in (overrides.get("link") or {})
         errors += _cross_checks(values, name, "--link" if url_from_option else None)

@@ -146,6 +146,7 @@ def write_q(path: str, accel_q: str, gyro_q: str) -> list[tuple[int, str, str]]:
             lines[i] = new
     new_text = "".join(lines)
     if new_text != text:
+        p = p.resolve()  # a symlinked config: write the file it points to, keep the link
         fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
         try:
             with os.fdopen(fd, "w") as fh:
