@@ -345,8 +345,7 @@ def _tx_stamp_ns(sock: socket.socket) -> int | None:
             return stamp
         for level, kind, data in anc:
             if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPING:
-                sec, nsec = struct.unpack("qq", data[:16])
-                stamp = sec * 1_000_000_000 + nsec
+                stamp = _timespec_ns(data)
 
 
 def bench_live_repeated(path: Path, config_path: Path, duration_s: float, repeat: int) -> dict:
@@ -381,9 +380,14 @@ def _kernel_rx_ns(ancillary) -> int:
     """The SCM_TIMESTAMPNS of a recvmsg: when the kernel queued the datagram (wall clock)."""
     for level, kind, data in ancillary:
         if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
-            sec, nsec = struct.unpack("qq", data[:16])
-            return sec * 1_000_000_000 + nsec
+            return _timespec_ns(data)
     raise RuntimeError("no SCM_TIMESTAMPNS on a datagram")
+
+
+def _timespec_ns(data: bytes) -> int:
+    """The first struct timespec of a timestamp control message, in ns."""
+    sec, nsec = struct.unpack_from("qq", data)
+    return sec * 1_000_000_000 + nsec
 
 
 def _percentiles(xs: list[float], scale: float = 1.0) -> dict:

@@ -13,7 +13,6 @@ mean and 95th percentile (and max and count in ``--json``).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from collections import Counter
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl_replay import scoring
-from sitl_replay.out_paths import output_file_problem
+from sitl_replay.out_paths import output_file_problem, write_json
 from sitl_replay.predlog_read import PredictionLog, PredlogError, read_predictions
 from sitl_replay.scoring import PHASE_NAMES, ManeuverSpan, PhaseRule
 
@@ -304,10 +303,9 @@ def main(args: argparse.Namespace) -> int:
     print()
     print(format_tables(ev))
     if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(ev.to_json(), indent=1) + "\n")
-        except OSError as exc:
-            return _error(f"--json {args.json}: {exc.strerror or exc}")
+        problem = write_json(args.json, ev.to_json())
+        if problem:
+            return _error(f"--json {problem}")
         print(f"wrote {args.json}")
     if args.report:
         from sitl_replay import report

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl_replay.out_paths import output_file_problem
+from sitl_replay.out_paths import output_file_problem, write_json
 
 DEFAULT_MIN_LEAD_S = 10.0
 ROOT = Path(__file__).resolve().parent.parent
@@ -562,10 +562,9 @@ def main(args: argparse.Namespace) -> int:
         print(f"wrote {plot}")
         report["sweep"] = {"key": key_text, "points": sweep}
     if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
-        except OSError as exc:
-            return _error(f"--json {args.json}: {exc.strerror or exc}")
+        problem = write_json(args.json, report)
+        if problem:
+            return _error(f"--json {problem}")
         print(f"wrote {args.json}")
     return 0
 

@@ -129,15 +129,18 @@ def read_tlog(path: str | Path, warn: Callable[[str], None] | None = None
 
 def _iter_records(data: bytes, name: str, warn: Callable[[str], None] | None = None
                   ) -> Iterator[tuple[int, bytes]]:
+    def cut_short(msg: str) -> None:
+        """The last record cut short (a recording cut off by a crash or a power loss)."""
+        if warn is None:
+            raise TlogError(msg)
+        warn(f"{msg}: the end of the log is dropped")
+
     mv = memoryview(data)
     n = len(data)
     i = 0
     while i < n:
         if n - i < 8 + 3:
-            msg = f"{name}: truncated record at byte {i} ({n - i} bytes left)"
-            if warn is None:
-                raise TlogError(msg)
-            warn(f"{msg}: the end of the log is dropped")
+            cut_short(f"{name}: truncated record at byte {i} ({n - i} bytes left)")
             return
         (stamp,) = _STAMP.unpack_from(data, i)
         if not _MIN_STAMP_US <= stamp < _MAX_STAMP_US:
@@ -148,12 +151,9 @@ def _iter_records(data: bytes, name: str, warn: Callable[[str], None] | None = N
             raise TlogError(f"{name}: record at byte {i}: byte 0x{data[i + 8]:02x} is not "
                             f"a MAVLink magic (0xFD or 0xFE)")
         end = i + 8 + length
-        if end > n:  # the last record: a recording cut off (a crash, a power loss)
-            msg = (f"{name}: record at byte {i}: packet of {length} bytes is cut short "
-                   f"({n - i - 8} bytes left)")
-            if warn is None:
-                raise TlogError(msg)
-            warn(f"{msg}: the end of the log is dropped")
+        if end > n:
+            cut_short(f"{name}: record at byte {i}: packet of {length} bytes is cut short "
+                      f"({n - i - 8} bytes left)")
             return
         yield stamp, bytes(mv[i + 8:end])
         i = end

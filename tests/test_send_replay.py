@@ -174,15 +174,22 @@ def test_send_records_replies_that_decode_with_pymavlink(tmp_path: Path) -> None
     assert "HEARTBEAT" in proc.stdout
 
 
+def _send_fast_to_silent_echo(tlog: Path, *extra: str, linger_s: float = 0.3,
+                              settle_s: float = 0.1) -> tuple[subprocess.CompletedProcess, Echo]:
+    """``sitl-replay send --speed 0`` to an Echo that never replies (closed on return)."""
+    echo = Echo(reply_every=10**9)
+    try:
+        proc = _run_send(tlog, echo.port, "--speed", "0", *extra, "--linger-s", str(linger_s))
+        time.sleep(settle_s)
+    finally:
+        echo.close()
+    return proc, echo
+
+
 def test_send_as_fast_as_possible_sends_everything_in_order(tmp_path: Path) -> None:
     tlog = tmp_path / "flight.tlog"
     stamps = write_test_tlog(tlog, duration_s=3.0)
-    echo = Echo(reply_every=10**9)
-    try:
-        proc = _run_send(tlog, echo.port, "--speed", "0", "--linger-s", "0.3")
-        time.sleep(0.1)
-    finally:
-        echo.close()
+    proc, echo = _send_fast_to_silent_echo(tlog)
     assert proc.returncode == 0, proc.stderr
     assert len(echo.datagrams) == len(stamps)
     assert echo.arrivals[-1] - echo.arrivals[0] < 3.0 / 2  # not paced at real time
@@ -193,13 +200,8 @@ def test_send_as_fast_as_possible_sends_everything_in_order(tmp_path: Path) -> N
 def test_duration_limits_what_is_sent(tmp_path: Path) -> None:
     tlog = tmp_path / "flight.tlog"
     stamps = np.array(write_test_tlog(tlog, duration_s=2.0))
-    echo = Echo(reply_every=10**9)
-    try:
-        proc = _run_send(tlog, echo.port, "--speed", "0", "--duration-s", "0.5",
-                         "--linger-s", "0.1")
-        time.sleep(0.05)
-    finally:
-        echo.close()
+    proc, echo = _send_fast_to_silent_echo(tlog, "--duration-s", "0.5", linger_s=0.1,
+                                           settle_s=0.05)
     assert proc.returncode == 0, proc.stderr
     assert len(echo.datagrams) == int(np.sum(stamps < stamps[0] + 500_000))
 
@@ -233,12 +235,7 @@ def test_a_tlog_cut_short_in_its_last_record_is_sent_with_a_warning(tmp_path: Pa
     stamps = write_test_tlog(tlog, duration_s=0.5)
     data = tlog.read_bytes()
     tlog.write_bytes(data[:-5])
-    echo = Echo(reply_every=10**9)
-    try:
-        proc = _run_send(tlog, echo.port, "--speed", "0", "--linger-s", "0.3")
-        time.sleep(0.1)
-    finally:
-        echo.close()
+    proc, echo = _send_fast_to_silent_echo(tlog)
     assert proc.returncode == 0, proc.stderr
     assert "cut short" in proc.stderr and "the end of the log is dropped" in proc.stderr
     assert len(echo.datagrams) == len(stamps) - 1

@@ -84,12 +84,7 @@ class ReconnectingLink:
             if self.url.scheme not in WAITED_FOR_AT_START:
                 raise  # a listener that cannot bind: the port or address is wrong
             self.link = None
-            now_s = time.monotonic()
-            delay = self.backoff.next_delay_s()
-            self.state, self.reason = "down", str(exc)
-            self.lost_at_s, self.next_attempt_s = now_s, now_s + delay
-            log.warning("link %s not there at start: %s; retrying with backoff", self.url, exc)
-            self._changed(f"link {self.url} down ({exc}); retry in {delay:.1f} s")
+            self._down(str(exc), time.monotonic(), "not there at start")
 
     # --- transport ------------------------------------------------------------------
 
@@ -133,13 +128,17 @@ class ReconnectingLink:
             return
         self.link.close()
         self.link = None
+        self.losses += 1
+        self._down(reason, now_s, "lost")
+
+    def _down(self, reason: str, now_s: float, how: str) -> None:
+        """DOWN from ``now_s`` (the link already closed), the next attempt after a backoff."""
         self.state = "down"
         self.reason = reason
-        self.losses += 1
         self.lost_at_s = now_s
         delay = self.backoff.next_delay_s()
         self.next_attempt_s = now_s + delay
-        log.warning("link %s lost: %s; reconnecting in %.2f s", self.url, reason, delay)
+        log.warning("link %s %s: %s; reconnecting in %.2f s", self.url, how, reason, delay)
         self._changed(f"link {self.url} down ({reason}); retry in {delay:.1f} s")
 
     def poll(self, now_s: float) -> bool:

@@ -268,11 +268,15 @@ class Daemon:
 
     # --- main loop ----------------------------------------------------------------
 
+    def _intervals_s(self) -> tuple[float, float]:
+        """(HEARTBEAT interval, status interval) of the config in use (start and reload)."""
+        lk = self.config["link"]
+        return 1.0 / float(lk["heartbeat_rate_hz"]), float(lk["status_interval_s"])
+
     def run(self) -> int:
         v = self.config.values
-        hb_interval = 1.0 / float(v["link"]["heartbeat_rate_hz"])
+        hb_interval, status_interval = self._intervals_s()
         wd_interval = self.notifier.watchdog_interval_s
-        status_interval = float(v["link"]["status_interval_s"])
         now = time.monotonic()
         next_hb = now
         next_wd = now if wd_interval else float("inf")
@@ -314,9 +318,7 @@ class Daemon:
             if self._reload:
                 self._reload = False
                 self.reload()
-                v = self.config.values
-                hb_interval = 1.0 / float(v["link"]["heartbeat_rate_hz"])
-                status_interval = float(v["link"]["status_interval_s"])
+                hb_interval, status_interval = self._intervals_s()
                 next_hb = min(next_hb, time.monotonic() + hb_interval)
                 next_log = min(next_log, time.monotonic() + status_interval)
             now = time.monotonic()

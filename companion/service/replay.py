@@ -129,15 +129,16 @@ def main(args: argparse.Namespace) -> int:
     if summary["messages"] == 0:
         print(f"{path}: no MAVLink messages found", file=sys.stderr)
         return 2
-    if summary["lines"] == 0:
+    if summary["lines"]:
+        log.info("replayed %d messages, %.1f s of log in %.2f s (%.0fx real time); "
+                 "%d predictions -> %s", summary["messages"], summary["log_span_s"],
+                 summary["wall_s"], summary["realtime_factor"], summary["lines"],
+                 args.predictions)
+    print(json.dumps(summary, sort_keys=True))
+    if not summary["lines"]:
         imu = summary["accepted"].get("HIGHRES_IMU", 0)
-        print(json.dumps(summary, sort_keys=True))
         print(f"{path}: nothing predicted: {imu} HIGHRES_IMU of system "
               f"{config['vehicle']['system_id']} in {summary['messages']} messages "
               f"(vehicle.system_id, imu.instance_id)", file=sys.stderr)
         return 2
-    log.info("replayed %d messages, %.1f s of log in %.2f s (%.0fx real time); "
-             "%d predictions -> %s", summary["messages"], summary["log_span_s"],
-             summary["wall_s"], summary["realtime_factor"], summary["lines"], args.predictions)
-    print(json.dumps(summary, sort_keys=True))
     return 0
