@@ -17,10 +17,13 @@ minus schedule: p50, p99, max).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import select
+import signal
 import socket
 import sys
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -42,6 +45,7 @@ MIN_SPEED = 1e-3  # slower than this (a minute of log in 17 h) is a typo, not a 
 SPIN_S = 0.0005  # busy-wait the last 0.5 ms before a deadline (select wakes ~50 µs late)
 START_LEAD_S = 0.02  # schedule starts this far after the first send is set up
 DRAIN_EVERY = 64  # at --speed 0, read replies every this many packets
+MAX_WAIT_S = 0.1  # a wait for a late deadline is cut into pieces this long (Ctrl-C)
 
 
 class LinkError(ValueError):
@@ -231,43 +235,44 @@ def send_records(records: list[tuple[int, bytes]], link: str, speed: float = 1.0
     t_begin = perf()
     t_start = t_begin + START_LEAD_S
     i = 0
-    try:
-        for i in range(n):
-            packet = records[i][1]
-            if paced:
-                target = t_start + offsets_s[i]
-                while True:
-                    now = perf()
-                    left = target - now
-                    if left <= 0.0:
-                        break
-                    if left > SPIN_S:
-                        lk.wait(left - SPIN_S)
-                errors[i] = now - target
-            elif i % DRAIN_EVERY == 0:
-                lk.drain()
-            lk.send(packet)
-            if lk.pending:
-                flush()
-            if bar is not None and i % 200 == 199:
-                bar.update(200)
-        i = n
-        t_end = perf() + linger_s
-        while (left := t_end - perf()) > 0:
-            lk.wait(left)
+    with _sigint_flag() as stop:
+        try:
+            for i in range(n):
+                packet = records[i][1]
+                if paced:
+                    target = t_start + offsets_s[i]
+                    while (left := target - (now := perf())) > 0.0 and not stop.is_set():
+                        if left > SPIN_S:
+                            lk.wait(min(left - SPIN_S, MAX_WAIT_S))
+                    errors[i] = now - target
+                elif i % DRAIN_EVERY == 0:
+                    lk.drain()
+                if stop.is_set():
+                    break
+                lk.send(packet)
+                if lk.pending:
+                    flush()
+                if bar is not None and i % 200 == 199:
+                    bar.update(200)
+            else:
+                i = n
+                t_end = perf() + linger_s
+                while (left := t_end - perf()) > 0 and not stop.is_set():
+                    lk.wait(min(left, MAX_WAIT_S))
+                    flush()
+        except KeyboardInterrupt:
+            stop.set()
+        finally:
+            result.interrupted = stop.is_set()
+            lk.drain()
             flush()
-    except KeyboardInterrupt:
-        result.interrupted = True
-    finally:
-        lk.drain()
-        flush()
-        lk.close()
-        if writer is not None:
-            writer.close()
-            result.recorded = writer.count
-        if bar is not None:
-            bar.update(i - bar.n)
-            bar.close()
+            lk.close()
+            if writer is not None:
+                writer.close()
+                result.recorded = writer.count
+            if bar is not None:
+                bar.update(i - bar.n)
+                bar.close()
     result.wall_s = perf() - t_begin
     result.sent = i
     result.sent_by_type = Counter(ids[:i])
@@ -276,6 +281,26 @@ def send_records(records: list[tuple[int, bytes]], link: str, speed: float = 1.0
     result.peer = lk.peer
     result.unframed_bytes += lk.stream_junk + len(lk._stream)
     return result
+
+
+@contextlib.contextmanager
+def _sigint_flag():
+    """An Event that SIGINT sets while the block runs (from the main thread only; in
+    another thread the signal keeps its handler).
+
+    A flag, checked between packets and every MAX_WAIT_S of a wait, rather than the
+    KeyboardInterrupt raised wherever the signal lands, which a finaliser can swallow:
+    the send would then go on to the end of the log.
+    """
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = signal.signal(signal.SIGINT, lambda _sig, _frame: stop.set())
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _progress(total: int, enabled: bool):

@@ -275,6 +275,18 @@ def test_split_packets_frames_back_to_back_packets() -> None:
     assert junk == 2 + 5
 
 
+def _interrupt(proc: subprocess.Popen, timeout_s: float = 10.0) -> tuple[str, str]:
+    """SIGINT to ``proc``, then its (stdout, stderr); one that does not stop is killed and
+    the test fails with what it had printed."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"still running {timeout_s:g} s after SIGINT\nstdout: {out}\nstderr: {err}")
+
+
 def test_ctrl_c_stops_cleanly_and_keeps_the_recording(tmp_path: Path) -> None:
     tlog = tmp_path / "flight.tlog"
     out = tmp_path / "replies.tlog"
@@ -287,8 +299,7 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_recording(tmp_path: Path) -> None:
         deadline = time.monotonic() + 20.0
         while len(echo.datagrams) < 300 and time.monotonic() < deadline:
             time.sleep(0.02)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=10)
+        stdout, stderr = _interrupt(proc)
     finally:
         echo.close()
     assert proc.returncode == 130
@@ -296,7 +307,34 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_recording(tmp_path: Path) -> None:
     assert "interrupted" in stdout
     sent = int(stdout.split("sent ")[1].split()[0])
     assert 300 <= sent < len(list(iter_tlog(tlog)))
+    assert sent == len(echo.datagrams)  # the summary counts what went out, no more
     assert len(list(iter_tlog(out))) == echo.replies  # the recording is whole
+
+
+def test_ctrl_c_in_a_long_gap_of_the_log_stops_at_once(tmp_path: Path) -> None:
+    tlog = tmp_path / "gap.tlog"
+    m = _mav()
+    hb = m.heartbeat_encode(1, 0, 0, 0, 4).pack(m)
+    with TlogWriter(tlog) as w:  # two HEARTBEATs a minute apart
+        w.write(BASE_US, hb)
+        w.write(BASE_US + 60_000_000, hb)
+    echo = Echo()
+    try:
+        proc = subprocess.Popen([*SEND, str(tlog), "--link", f"udpout:127.0.0.1:{echo.port}",
+                                 "--no-progress"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 20.0
+        while not echo.datagrams and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.3)
+        t_sigint = time.monotonic()
+        stdout, stderr = _interrupt(proc, timeout_s=5.0)
+        stopped_after_s = time.monotonic() - t_sigint
+    finally:
+        echo.close()
+    assert proc.returncode == 130, stderr
+    assert "sent 1 messages" in stdout and "interrupted" in stdout
+    assert stopped_after_s < 3.0  # not the 60 s of the gap
 
 
 def test_udpin_waits_for_the_peer_then_sends_to_it(tmp_path: Path) -> None:
