@@ -242,6 +242,29 @@ def test_check_config_opens_the_terrain_file_as_run_does(tmp_path: Path) -> None
     assert f"{dem}: cannot read as .npz" in proc.stderr
 
 
+def test_check_config_finds_a_prediction_log_that_cannot_be_opened(tmp_path: Path) -> None:
+    (tmp_path / "afile").write_text("")
+    dem = tmp_path / "dem.npz"
+    dem.write_bytes(b"garbage")
+    cfg = tmp_path / "c.yaml"
+    bad = {"a file as its directory": tmp_path / "afile" / "p.jsonl",
+           "a directory": tmp_path}
+    for why, path in bad.items():
+        cfg.write_text(f"schema_version: 1\noutput:\n  predictions_path: {path}\n"
+                       f"terrain:\n  source: grid\n  grid_file: {dem}\n")
+        proc = _cli("check-config", "--quiet", str(cfg))
+        assert proc.returncode == 2, why
+        assert "Traceback" not in proc.stderr
+        assert f"output.predictions_path: {path}: cannot open the prediction log" \
+            in proc.stderr, why
+        assert "terrain" in proc.stderr and proc.stderr.endswith("2 errors\n"), why
+    new_dirs = tmp_path / "not" / "yet" / "p.jsonl"  # run creates the directories
+    cfg.write_text(f"schema_version: 1\noutput:\n  predictions_path: {new_dirs}\n")
+    proc = _cli("check-config", "--quiet", str(cfg))
+    assert proc.returncode == 0, proc.stderr
+    assert not (tmp_path / "not").exists()  # and check-config does not
+
+
 def test_run_refuses_a_prediction_log_it_cannot_open_with_exit_2(tmp_path: Path) -> None:
     (tmp_path / "afile").write_text("")
     port = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -1,7 +1,8 @@
 """Validate a config file: print OK and the effective values, or every error (exit 2).
 
 Beyond the keys, the files the config names are opened as ``run`` opens them: the
-terrain (a missing or damaged DEM) and the signing key (config.py's cross-checks)."""
+terrain (a missing or damaged DEM) and the signing key (config.py's cross-checks); the
+prediction log's path is checked without creating it."""
 
 from __future__ import annotations
 
@@ -26,13 +27,23 @@ def main(args: argparse.Namespace) -> int:
         print(f"{len(exc.errors)} error{'s' if len(exc.errors) != 1 else ''}", file=sys.stderr)
         return 2
     from companion.service.engine import make_terrain
+    from companion.service.predlog import open_problem
     from companion.service.terrain_files import TerrainFileError
 
+    errors = []
     try:
         make_terrain(config)
     except TerrainFileError as exc:
-        print(f"{config.source}: terrain: {exc}", file=sys.stderr)
-        print("1 error", file=sys.stderr)
+        errors.append(f"{config.source}: terrain: {exc}")
+    path = config["output"]["predictions_path"]
+    problem = open_problem(path) if path else None
+    if problem:
+        errors.append(f"{config.source}: output.predictions_path: {path}: cannot open the "
+                      f"prediction log ({problem})")
+    if errors:
+        for line in errors:
+            print(line, file=sys.stderr)
+        print(f"{len(errors)} error{'s' if len(errors) != 1 else ''}", file=sys.stderr)
         return 2
     print(f"{config.source}: OK")
     if not args.quiet:

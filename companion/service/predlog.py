@@ -175,6 +175,25 @@ def prediction_line(pred: Prediction, *, log_cones: bool = False) -> bytes:
     return _dumps(prediction_record(pred, log_cones=log_cones)) + b"\n"
 
 
+def open_problem(path: str | Path) -> str | None:
+    """Why ``PredictionLog(path)`` would fail to open, found without creating anything
+    (for ``check-config``), or None. Permissions are those of the calling user, which
+    may not be the service's."""
+    p = Path(path)
+    if p.is_dir():
+        return "is a directory"
+    if p.exists():
+        return None if os.access(p, os.W_OK) else "not writable"
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{parent} is not a directory"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"cannot create files in {parent}"
+    return None
+
+
 class PredictionLog:
     """JSON-lines writer with line-complete writes and size rotation."""
 
