@@ -17,13 +17,10 @@ minus schedule: p50, p99, max).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import select
-import signal
 import socket
 import sys
-import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -31,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.service.subcommands import interrupt_flag
 from sitl_replay.tlog import (
     TlogError,
     TlogWriter,
@@ -45,7 +43,7 @@ MIN_SPEED = 1e-3  # slower than this (a minute of log in 17 h) is a typo, not a 
 SPIN_S = 0.0005  # busy-wait the last 0.5 ms before a deadline (select wakes ~50 µs late)
 START_LEAD_S = 0.02  # schedule starts this far after the first send is set up
 DRAIN_EVERY = 64  # at --speed 0, read replies every this many packets
-MAX_WAIT_S = 0.1  # a wait for a late deadline is cut into pieces this long (Ctrl-C)
+MAX_WAIT_S = 0.1  # a long wait is cut into pieces this long, to see Ctrl-C's flag
 
 
 class LinkError(ValueError):
@@ -235,7 +233,7 @@ def send_records(records: list[tuple[int, bytes]], link: str, speed: float = 1.0
     t_begin = perf()
     t_start = t_begin + START_LEAD_S
     i = 0
-    with _sigint_flag() as stop:
+    with interrupt_flag() as stop:
         try:
             for i in range(n):
                 packet = records[i][1]
@@ -281,26 +279,6 @@ def send_records(records: list[tuple[int, bytes]], link: str, speed: float = 1.0
     result.peer = lk.peer
     result.unframed_bytes += lk.stream_junk + len(lk._stream)
     return result
-
-
-@contextlib.contextmanager
-def _sigint_flag():
-    """An Event that SIGINT sets while the block runs (from the main thread only; in
-    another thread the signal keeps its handler).
-
-    A flag, checked between packets and every MAX_WAIT_S of a wait, rather than the
-    KeyboardInterrupt raised wherever the signal lands, which a finaliser can swallow:
-    the send would then go on to the end of the log.
-    """
-    stop = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-    previous = signal.signal(signal.SIGINT, lambda _sig, _frame: stop.set())
-    try:
-        yield stop
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def _progress(total: int, enabled: bool):

@@ -4,14 +4,17 @@ against the analytic truth of the synthetic turn; deterministic; MAVLink outputs
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from test_link_synth import SteadyTurn, read_tlog_messages, write_turn_tlog
 
+from companion.link.decode import FrameCounters, iter_tlog
 from companion.service.config import load_config
 from companion.service.replay import replay_file
 
@@ -145,6 +148,33 @@ def test_replay_with_a_bad_out_path_leaves_the_prediction_log_alone(turn_log, tm
     proc = _run(str(turn_log[0]), "--predictions", str(keep), "--out", str(tmp_path))
     assert proc.returncode == 1 and "Is a directory" in proc.stderr
     assert keep.read_text() == '{"keep": "me"}\n'
+
+
+def test_ctrl_c_stops_the_replay_leaving_whole_lines_and_records(turn_log, tmp_path) -> None:
+    long_log = tmp_path / "long.tlog"
+    long_log.write_bytes(turn_log[0].read_bytes() * 200)  # 27 min of log, reboots between
+    preds, out = tmp_path / "p.jsonl", tmp_path / "out.tlog"
+    proc = subprocess.Popen([sys.executable, "-m", "companion.service.cli", "replay",
+                             str(long_log), "--config", str(F16), "--predictions", str(preds),
+                             "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0
+    while (not out.exists() or out.stat().st_size < 1 << 16) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    summary = json.loads(stdout)
+    per_copy = sum(1 for _ in iter_tlog(turn_log[0].read_bytes(), FrameCounters()))
+    assert summary["interrupted"] and 0 < summary["messages"] < 200 * per_copy
+    assert f"interrupted after {summary['messages']} messages" in stderr
+    assert f"{preds} and {out} hold what came before" in stderr
+    lines = _lines(preds)  # every line whole
+    assert len(lines) == summary["lines"] > 0
+    wp = [m for m in read_tlog_messages(out) if m.get_msgId() == 332]
+    assert len(wp) == len(lines)  # the output tlog ends on a whole record, in step
+    assert out.stat().st_size == sum(8 + len(m.get_msgbuf()) for m in read_tlog_messages(out))
 
 
 def test_reboot_in_the_log_resets_and_recovers(tmp_path) -> None:

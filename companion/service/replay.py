@@ -37,10 +37,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def replay_file(tlog: str | Path, config, predictions: str | Path,
                 out_tlog: str | Path | None = None) -> dict:
-    """Replay ``tlog`` through the engine; return a summary (counters, timings)."""
+    """Replay ``tlog`` through the engine; return a summary (counters, timings).
+
+    Ctrl-C stops it after a whole message, with ``interrupted`` in the summary and both
+    files holding whole lines and records up to there."""
     from companion.link.decode import FrameCounters, iter_tlog
     from companion.service.engine import Engine
     from companion.service.predlog import PredictionLog
+    from companion.service.subcommands import interrupt_flag
 
     data = Path(tlog).read_bytes()
     out_cfg = config["output"]
@@ -67,29 +71,32 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
     # the loop makes no reference cycles (a whole replay leaves ~130 unreachable objects,
     # the engine's own): refcounting frees everything, a collection would only walk the heap
     gc.disable()
-    try:
-        for stamp, frame in iter_tlog(data, frames):
-            n += 1
-            handle(frame, stamp)
-            write_log()
-            if first is None:
-                first = last = stamp
-            elif stamp > last:
-                last = stamp  # the span: first to latest (a damaged stamp can go back)
+    with interrupt_flag() as stop:
+        try:
+            for stamp, frame in iter_tlog(data, frames):
+                if stop.is_set():
+                    break
+                n += 1
+                handle(frame, stamp)
+                write_log()
+                if first is None:
+                    first = last = stamp
+                elif stamp > last:
+                    last = stamp  # the span: first to latest (a damaged stamp can go back)
+                if out_f is not None:
+                    if next_hb is None or stamp >= next_hb:
+                        engine.out.append(engine.heartbeat(stamp))
+                        next_hb = (stamp if next_hb is None else next_hb) + hb_interval_us
+                    if engine.out:
+                        for pkt in engine.drain():
+                            out_f.write(pack_stamp(stamp))
+                            out_f.write(pkt)
+        finally:
+            if collecting:
+                gc.enable()
+            predlog.close()
             if out_f is not None:
-                if next_hb is None or stamp >= next_hb:
-                    engine.out.append(engine.heartbeat(stamp))
-                    next_hb = (stamp if next_hb is None else next_hb) + hb_interval_us
-                if engine.out:
-                    for pkt in engine.drain():
-                        out_f.write(pack_stamp(stamp))
-                        out_f.write(pkt)
-    finally:
-        if collecting:
-            gc.enable()
-        predlog.close()
-        if out_f is not None:
-            out_f.close()
+                out_f.close()
     wall_s = time.perf_counter() - t_start
     span_s = 0.0 if first is None else (last - first) * 1e-6
     return {
@@ -99,6 +106,7 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
         "realtime_factor": span_s / wall_s if wall_s > 0 else float("inf"),
         "lines": predlog.lines_written,
         "frames": frames.as_dict(),
+        "interrupted": stop.is_set(),
         **engine.counters(),
     }
 
@@ -135,6 +143,12 @@ def main(args: argparse.Namespace) -> int:
                  summary["wall_s"], summary["realtime_factor"], summary["lines"],
                  args.predictions)
     print(json.dumps(summary, sort_keys=True))
+    if summary["interrupted"]:
+        kept = " and ".join(str(f) for f in (args.predictions, args.out) if f is not None)
+        print(f"{path}: interrupted after {summary['messages']} messages "
+              f"({summary['log_span_s']:.1f} s of log): {kept} hold what came before",
+              file=sys.stderr)
+        return 130
     if not summary["lines"]:
         imu = summary["accepted"].get("HIGHRES_IMU", 0)
         print(f"{path}: nothing predicted: {imu} HIGHRES_IMU of system "

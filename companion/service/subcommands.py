@@ -4,14 +4,18 @@ A subcommand module provides ``add_arguments(parser)`` and ``main(args) -> int``
 its docstring is the subcommand's description. Only the chosen subcommand's
 module is imported, so ``--help`` stays fast and one subcommand's heavy
 dependencies (JSBSim, matplotlib) never load for another.
-Exit status: 0 success, 1 runtime failure, 2 bad usage, bad input or bad config.
+Exit status: 0 success, 1 runtime failure, 2 bad usage, bad input or bad config,
+130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
-from collections.abc import Callable
+import signal
+import threading
+from collections.abc import Callable, Iterator
 
 from companion import __version__
 
@@ -42,3 +46,23 @@ def make_main(
             return 130
 
     return main
+
+
+@contextlib.contextmanager
+def interrupt_flag() -> Iterator[threading.Event]:
+    """An Event that SIGINT (Ctrl-C) sets while the block runs, for a loop that stops at
+    a boundary of its own (a message, a packet) and leaves whole files behind. Installed
+    from the main thread only; in another thread the Event is never set by the signal.
+
+    A flag, and not the KeyboardInterrupt raised wherever the signal lands: that one can
+    cut a record in two, or be swallowed by a finaliser and the loop go on to the end.
+    """
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = signal.signal(signal.SIGINT, lambda _sig, _frame: stop.set())
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
