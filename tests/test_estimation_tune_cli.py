@@ -116,13 +116,52 @@ def test_bad_input_is_exit_2_without_traceback(argv: list[str], message: str) ->
     assert message in proc.stderr
 
 
-@pytest.mark.slow
-def test_write_refuses_a_file_without_the_keys_and_leaves_it_alone(tmp_path: Path) -> None:
-    target = tmp_path / "partial.yaml"
-    text = "# mine\nschema_version: 1\nsmoother:\n  accel_q: 5.0  # keep\n"
+def test_write_adds_missing_keys_to_the_smoother_block(tmp_path: Path) -> None:
+    target = tmp_path / "f16.yaml"
+    shutil.copy(ROOT / "config" / "f16.yaml", target)  # a smoother: block without q lines
+    before = target.read_text().splitlines()
+    proc = _tune(*FAST, "--write", str(target))
+    assert proc.returncode == 0, proc.stderr
+    after = target.read_text().splitlines()
+    q = _printed_q(proc.stdout)
+    added = [ln for ln in after if ln not in before]
+    assert added == [f"  accel_q: {q['accel_q']!r}", f"  gyro_q: {q['gyro_q']!r}"]
+    assert [ln for ln in after if ln not in added] == before
+    assert re.search(rf"f16.yaml:\d+: added accel_q: {q['accel_q']!r}$", proc.stdout, re.M)
+    data = yaml.safe_load(target.read_text())
+    assert data["smoother"] == {**yaml.safe_load("\n".join(before))["smoother"], **q}
+    check = subprocess.run([sys.executable, "-m", "companion.service.cli", "check-config",
+                            "--quiet", str(target)], capture_output=True, text=True)
+    assert check.returncode == 0, check.stderr
+
+
+def test_write_adds_a_smoother_block_and_keeps_an_existing_key(tmp_path: Path) -> None:
+    bare = tmp_path / "bare.yaml"
+    bare.write_text("# mine\nschema_version: 1")  # no final newline, no smoother:
+    proc = _tune(*FAST, "--write", str(bare))
+    assert proc.returncode == 0, proc.stderr
+    q = _printed_q(proc.stdout)
+    assert bare.read_text() == (f"# mine\nschema_version: 1\nsmoother:\n"
+                                f"  accel_q: {q['accel_q']!r}\n  gyro_q: {q['gyro_q']!r}\n")
+    partial = tmp_path / "partial.yaml"
+    partial.write_text("smoother:\n    accel_q: 5.0  # keep\n\n# end\n")
+    proc = _tune(*FAST, "--write", str(partial))
+    assert proc.returncode == 0, proc.stderr
+    assert partial.read_text() == (f"smoother:\n    accel_q: {q['accel_q']!r}  # keep\n"
+                                   f"    gyro_q: {q['gyro_q']!r}\n\n# end\n")
+
+
+@pytest.mark.parametrize("text", [
+    "smoother:\n  accel_q: 5.0\n  accel_q: 6.0\n",  # twice
+    "smoother: {accel_q: 5.0}\n",  # flow style: not a block to edit
+])
+def test_write_refuses_a_layout_it_cannot_edit_and_leaves_it_alone(tmp_path: Path,
+                                                                     text: str) -> None:
+    target = tmp_path / "odd.yaml"
     target.write_text(text)
     proc = _tune(*FAST, "--write", str(target))
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
-    assert "smoother.gyro_q: missing" in proc.stderr
+    assert "smoother" in proc.stderr and ("more than once" in proc.stderr
+                                          or "file is unchanged" in proc.stderr)
     assert target.read_text() == text

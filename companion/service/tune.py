@@ -6,7 +6,8 @@ picks q by variance matching of the innovations. Prints q, the lag L of the pape
 rule and the delay L T for each, and the common lag the service would use.
 Noise levels and the IMU rate come from the flags, else from --config FILE, else
 from the defaults. --write FILE puts the tuned smoother.accel_q and smoother.gyro_q
-into that YAML file in place, changing only those two lines (comments are kept).
+into that YAML file in place, changing or adding only those two lines (comments are
+kept).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from companion.estimation import tuning
 from companion.params import SmootherParams
@@ -106,38 +108,64 @@ def _format_q(q: float) -> str:
     return repr(float(f"{q:.4g}"))
 
 
-def write_q(path: str, accel_q: str, gyro_q: str) -> list[tuple[int, str, str]]:
-    """Replace the values of smoother.accel_q and smoother.gyro_q in the YAML file at
-    ``path``, textually: indentation, other lines and trailing comments stay as they
-    are. Returns (line number, old line, new line) per change; raises UsageError
-    when the file cannot be read or a key is not there as a block mapping entry."""
+LAYOUT = ("cannot set accel_q and gyro_q in this layout (a block 'smoother:' at the start "
+          "of a line is needed); the file is unchanged")
+
+
+def _top_level_keys(text: str) -> set:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return set()
+    return set(data) if isinstance(data, dict) else set()
+
+
+def write_q(path: str, accel_q: str, gyro_q: str) -> list[tuple[int, str | None, str]]:
+    """Set smoother.accel_q and smoother.gyro_q in the YAML file at ``path``, textually:
+    indentation, other lines and trailing comments stay as they are. A key that is not
+    there is added at the end of the ``smoother:`` block (the block at the end of the
+    file when there is none). Returns (line number, old line or None, new line) per
+    change; raises UsageError when the file cannot be read or written, a key is there
+    more than once, or the result would not read back as those values (a flow-style
+    ``smoother: {...}``, say)."""
     p = Path(path)
     try:
         text = p.read_text()
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") \
+            from None
     lines = text.splitlines(keepends=True)
-    start = None
-    for i, line in enumerate(lines):
-        if re.match(r"smoother:\s*(#.*)?$", line.rstrip("\r\n")):
-            start = i
-            break
+
+    def insert(at: int, line: str) -> None:
+        if at > 0 and not lines[at - 1].endswith("\n"):
+            lines[at - 1] += "\n"  # the file's last line had no newline
+        lines.insert(at, line)
+
+    start = next((i for i, line in enumerate(lines)
+                  if re.match(r"smoother:\s*(#.*)?$", line.rstrip("\r\n"))), None)
     if start is None:
-        raise UsageError(f"{path}: smoother: no block section 'smoother:' at the start of a "
-                         "line; add it (see config/companion.yaml)")
-    end = len(lines)
-    for i in range(start + 1, len(lines)):
-        if re.match(r"[^\s#]", lines[i]):
-            end = i
-            break
-    changes = []
+        if "smoother" in _top_level_keys(text):
+            raise UsageError(f"{path}: smoother: {LAYOUT}")
+        start = len(lines)
+        insert(start, "smoother:\n")
+    end = next((i for i in range(start + 1, len(lines)) if re.match(r"[^\s#]", lines[i])),
+               len(lines))
+    entries = [i for i in range(start + 1, end) if re.match(r"\s+[^\s#]", lines[i])]
+    indent = re.match(r"\s+", lines[entries[0]]).group(0) if entries else "  "
+    changes: list[tuple[int, str | None, str]] = []
+    added = 0
     for key, value in (("accel_q", accel_q), ("gyro_q", gyro_q)):
         pat = re.compile(rf"^(\s+{key}:[ \t]*)([^#\r\n]*?)([ \t]*(#[^\r\n]*)?)(\r?\n?)$")
-        hits = [i for i in range(start + 1, end) if pat.match(lines[i])]
-        if len(hits) != 1:
-            what = "missing" if not hits else "present more than once"
-            raise UsageError(f"{path}: smoother.{key}: {what}; add one '{key}: <number>' line "
-                             "under smoother: and run again")
+        hits = [i for i in range(start + 1, end + added) if pat.match(lines[i])]
+        if len(hits) > 1:
+            raise UsageError(f"{path}: smoother.{key}: present more than once; keep one "
+                             f"'{key}: <number>' line under smoother: and run again")
+        if not hits:
+            at = (entries[-1] if entries else start) + 1 + added
+            insert(at, f"{indent}{key}: {value}\n")
+            added += 1
+            changes.append((at + 1, None, lines[at].rstrip("\r\n")))
+            continue
         i = hits[0]
         m = pat.match(lines[i])
         new = f"{m.group(1)}{value}{m.group(3)}{m.group(5)}"
@@ -145,17 +173,25 @@ def write_q(path: str, accel_q: str, gyro_q: str) -> list[tuple[int, str, str]]:
             changes.append((i + 1, lines[i].rstrip("\r\n"), new.rstrip("\r\n")))
             lines[i] = new
     new_text = "".join(lines)
-    if new_text != text:
-        p = p.resolve()  # a symlinked config: write the file it points to, keep the link
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(new_text)
-            os.chmod(tmp, p.stat().st_mode & 0o7777)
-            os.replace(tmp, p)
-        except OSError as exc:
-            Path(tmp).unlink(missing_ok=True)
-            raise UsageError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    if new_text == text:
+        return changes
+    try:
+        back = (yaml.safe_load(new_text) or {}).get("smoother") or {}
+        ok = back.get("accel_q") == float(accel_q) and back.get("gyro_q") == float(gyro_q)
+    except (yaml.YAMLError, AttributeError):
+        ok = False
+    if not ok:
+        raise UsageError(f"{path}: smoother: {LAYOUT}")
+    p = p.resolve()  # a symlinked config: write the file it points to, keep the link
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(new_text)
+        os.chmod(tmp, p.stat().st_mode & 0o7777)
+        os.replace(tmp, p)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise UsageError(f"{path}: cannot write: {exc.strerror or exc}") from None
     return changes
 
 
@@ -222,7 +258,8 @@ def _run(args: argparse.Namespace) -> int:
         if not changes:
             print(f"{args.write}: already up to date")
         for line_no, old, new in changes:
-            print(f"{args.write}:{line_no}: {old.strip()} -> {new.strip()}")
+            was = "added" if old is None else f"{old.strip()} ->"
+            print(f"{args.write}:{line_no}: {was} {new.strip()}")
     return 0
 
 
