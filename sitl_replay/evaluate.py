@@ -293,11 +293,9 @@ def main(args: argparse.Namespace) -> int:
         return _error(str(exc))
     except OSError as exc:
         return _error(f"{exc.filename}: {exc.strerror}")
-    if len(log) == 0:
-        print(f"sitl-replay evaluate: {args.predictions}: no line with status ok "
-              f"({log.lines_total} lines: "
-              + ", ".join(f"{v} {k}" for k, v in log.skipped.items()) + ")", file=sys.stderr)
-        return 1
+    if len(log) == 0:  # nothing to score is bad input, as for companion replay
+        return _error(f"{args.predictions}: no line with status ok ({log.lines_total} lines: "
+                      + ", ".join(f"{v} {k}" for k, v in log.skipped.items()) + ")")
     ev = evaluate(truth, log, rule, truth_path=args.truth)
     print(format_header(ev))
     print()

@@ -245,15 +245,17 @@ def test_cli_bad_input_exits_2_without_traceback(tmp_path: Path, case: str) -> N
     assert expected[case] in proc.stderr, proc.stderr
 
 
-def test_log_without_ok_lines_says_so(tmp_path: Path) -> None:
+def test_log_without_ok_lines_says_so_with_exit_2(tmp_path: Path) -> None:
     write_helix_truth(tmp_path / "t.truth.csv", duration_s=6.0)
     write_log(tmp_path / "p.jsonl", [prediction_line(t, status="settling")
                                      for t in output_times_us(6.0)])
     proc = subprocess.run([*EVALUATE, "--truth", str(tmp_path / "t.truth.csv"),
                            "--predictions", str(tmp_path / "p.jsonl")],
                           capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 1
-    assert "no line with status ok" in proc.stderr and "status settling" in proc.stderr
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "error:" in proc.stderr and "no line with status ok" in proc.stderr
+    assert "status settling" in proc.stderr
 
 
 def test_predictions_read_off_the_truth_rows_score_zero(tmp_path: Path) -> None:
