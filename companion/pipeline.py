@@ -6,7 +6,8 @@ the smoothed state refers to t0 = (time of the IMU sample L samples back), and e
 time the IMU clock crosses an output tick (every 1/output_rate_hz of IMU time) the
 state at t0 is turned into a ``Prediction``:
 
-  attitude and position at t0 (interpolated; yaw and roll across ±pi the short way)
+  attitude and position at t0 (interpolated; yaw and roll across ±pi the short way,
+  through the vertical on the Euler triple that is the same attitude)
   -> a_G, d(a_G)/dt, A_G (Eqs. 9-11) -> NED -> Frenet frame, k1, k2, dk1/ds (Eqs. 1-2)
   -> helix (Eq. 5), series (Eq. 6), blend K_W -> Eq. 7 -> NED and cockpit view,
   plus the baselines (straight, constant acceleration, circular continuation) and the
@@ -79,7 +80,11 @@ import numpy as np
 from companion.estimation import SensorSmoother
 from companion.geometry.cg_kinematics import G_MPS2, cg_kinematics_floats
 from companion.geometry.frenet import FrenetStatus, frenet_state, torsion_from_rotation
-from companion.geometry.rotations import R_ned_from_body_floats, turn_rate_radps
+from companion.geometry.rotations import (
+    R_ned_from_body_floats,
+    interpolate_euler_floats,
+    turn_rate_radps,
+)
 from companion.params import PipelineParams
 from companion.prediction.baselines import circular_continuation
 from companion.prediction.blend import blend_weight
@@ -111,11 +116,6 @@ RING_CAPACITY = 128  # attitude / position samples kept (2.5 s at 50 Hz)
 MAX_FILLED_SAMPLES = 3  # missing IMU samples bridged without restarting the smoother
 EDGES_PER_CONE = 4
 SERIES_HORIZON_S = 1.6  # gyro mode: the series' weight halves at this horizon
-_TWO_PI = 2.0 * math.pi
-
-
-def _wrap(x: float) -> float:
-    return (x + math.pi) % _TWO_PI - math.pi
 
 
 def _finite6(a, b) -> bool:
@@ -508,14 +508,9 @@ class Pipeline:
         if t_us - att.newest_us > stale or t_us - pos.newest_us > stale:
             return None
         i0, i1, f = att.bracket(t0_us)
-        r0, p0, y0 = att.values[i0]
+        rpy = att.values[i0]
         if i0 != i1:
-            r1, p1, y1 = att.values[i1]
-            r = _wrap(r0 + f * _wrap(r1 - r0))
-            p = p0 + f * (p1 - p0)
-            y = _wrap(y0 + f * _wrap(y1 - y0))
-        else:
-            r, p, y = r0, p0, y0
+            rpy = interpolate_euler_floats(*rpy, *att.values[i1], f)
         if t0_us >= pos.newest_us or pos.count == 1:
             # at or after the newest sample (or only one): dead-reckon with its velocity
             pv = list(pos.values[pos.head])
@@ -538,7 +533,7 @@ class Pipeline:
                 pv = [h00 * a[j] + h01 * b[j] + dt_s * (h10 * a[j + 3] + h11 * b[j + 3])
                       for j in (0, 1, 2)] + [d00 * (a[j] - b[j]) / dt_s + d10 * a[j + 3]
                                              + d11 * b[j + 3] for j in (0, 1, 2)]
-        return (r, p, y), pv
+        return rpy, pv
 
     def _predict(self, t0_us: int, t_us: int, est: list[list[float]]) -> Prediction:
         state = self._state_at(t0_us, t_us)

@@ -94,6 +94,52 @@ def test_interpolation_crosses_the_yaw_wrap_the_short_way() -> None:
     assert three_q[2] == pytest.approx(-math.pi + 0.01, abs=1e-12)
 
 
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle of the rotation between two rotation matrices."""
+    return math.degrees(math.acos(min(1.0, max(-1.0, (np.trace(a.T @ b) - 1.0) / 2.0))))
+
+
+def _about_body_y(R: np.ndarray, angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return R @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+@pytest.mark.parametrize("zenith", [True, False])
+def test_interpolation_through_the_vertical_stays_on_the_attitude_path(zenith: bool) -> None:
+    """A pull-up (or push-over) through the vertical between two samples, the nose passing
+    the zenith (nadir) or within 0.06 degree of it: the Euler triple jumps, roll and yaw by
+    about pi, not always the same way round. Every interpolated attitude stays on the
+    true path, a pitch rotation at a constant rate, within 0.1 degree (interpolating the
+    numbers: up to 180 degrees off)."""
+    rng = np.random.default_rng(5)
+    for k in range(200):
+        step = math.radians(rng.uniform(1.0, 8.0)) * (1.0 if zenith else -1.0)
+        roll = 0.0 if k % 2 else rng.uniform(-1e-3, 1e-3)
+        start = (roll, math.copysign(math.pi / 2, step) - step / 2,
+                 rng.uniform(-math.pi, math.pi))
+        Ra = R_ned_from_body(np.array(start))
+        e0 = euler_from_R_ned_from_body(Ra)
+        e1 = euler_from_R_ned_from_body(_about_body_y(Ra, step))
+        assert abs(abs(wrap_pi(e1[0] - e0[0])) - math.pi) < 0.6  # the triple jumped
+        for f in np.linspace(0.0, 1.0, 9):
+            got = R_ned_from_body(interpolate_euler(e0, e1, f))
+            assert _angle_deg(got, _about_body_y(Ra, f * step)) < 0.1
+            e = interpolate_euler(e0, e1, f)
+            assert abs(e[1]) <= math.pi / 2 and abs(e[0]) <= math.pi and abs(e[2]) <= math.pi
+
+
+def test_interpolation_away_from_the_vertical_is_the_plain_one() -> None:
+    rng = np.random.default_rng(6)
+    e0s = _random_euler(rng, 2000) * [1.0, 0.9, 1.0]
+    for e0, d, f in zip(e0s, rng.normal(0.0, 0.05, (2000, 3)), rng.uniform(0.0, 1.0, 2000),
+                        strict=True):
+        e1 = e0 + d
+        got = interpolate_euler(e0, e1, f)
+        assert got[0] == wrap_pi(e0[0] + f * wrap_pi(e1[0] - e0[0]))
+        assert got[1] == e0[1] + f * (e1[1] - e0[1])
+        assert got[2] == wrap_pi(e0[2] + f * wrap_pi(e1[2] - e0[2]))
+
+
 def test_bad_shapes_raise_value_errors_naming_the_argument() -> None:
     with pytest.raises(ValueError, match="euler_rad"):
         R_ned_from_body(np.zeros(4))

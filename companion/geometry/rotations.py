@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
+HALF_PI = 0.5 * math.pi
 
 
 def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | float:
@@ -136,17 +137,42 @@ def turn_rate_radps(roll: float, pitch: float, q_radps: float, r_radps: float) -
     return (q_radps * math.sin(roll) + r_radps * math.cos(roll)) / cp
 
 
-def interpolate_euler(e0: np.ndarray, e1: np.ndarray, frac: float) -> np.ndarray:
-    """Euler angles a fraction ``frac`` of the way from ``e0`` to ``e1``.
+def interpolate_euler_floats(r0: float, p0: float, y0: float, r1: float, p1: float, y1: float,
+                            frac: float) -> tuple[float, float, float]:
+    """Roll, pitch, yaw a fraction ``frac`` of the way from attitude 0 to attitude 1.
 
-    Roll and yaw differences are taken the short way round, so an attitude that
-    crosses the ±pi wrap interpolates through pi, not through 0; the result is
-    wrapped back into [-pi, pi). Valid for small steps (samples at tens of Hz).
+    Roll and yaw differences go the short way round the ±pi wrap. Near a vertical
+    attitude (pitch ±pi/2) the same attitude has a second Euler triple (r + pi, pi - p,
+    y + pi): an attitude that passes through the vertical between two samples jumps from
+    one triple to the other (roll and yaw by about pi), and interpolating those numbers
+    can give an attitude up to 180 degrees off. When roll or yaw changes by more than
+    pi/2, the triple of attitude 1 closer to attitude 0 is used; the result is brought
+    back to pitch within [-pi/2, pi/2], roll and yaw within [-pi, pi). Valid for small
+    steps (samples at tens of Hz); ``frac`` > 1 extrapolates.
     """
-    d = np.asarray(e1, dtype=np.float64) - np.asarray(e0, dtype=np.float64)
-    d[0] = (d[0] + math.pi) % TWO_PI - math.pi
-    d[2] = (d[2] + math.pi) % TWO_PI - math.pi
-    out = e0 + frac * d
-    out[0] = (out[0] + math.pi) % TWO_PI - math.pi
-    out[2] = (out[2] + math.pi) % TWO_PI - math.pi
-    return out
+    dr = (r1 - r0 + math.pi) % TWO_PI - math.pi
+    dp = p1 - p0
+    dy = (y1 - y0 + math.pi) % TWO_PI - math.pi
+    if abs(dr) > HALF_PI or abs(dy) > HALF_PI:
+        ar = (r1 - r0) % TWO_PI - math.pi  # r1 + pi - r0, wrapped
+        ap = (math.pi - p1 - p0 + math.pi) % TWO_PI - math.pi
+        ay = (y1 - y0) % TWO_PI - math.pi
+        if abs(ar) + abs(ap) + abs(ay) < abs(dr) + abs(dp) + abs(dy):
+            dr, dp, dy = ar, ap, ay
+    r = r0 + frac * dr
+    p = p0 + frac * dp
+    y = y0 + frac * dy
+    if p > HALF_PI:
+        p, r, y = math.pi - p, r + math.pi, y + math.pi
+    elif p < -HALF_PI:
+        p, r, y = -math.pi - p, r + math.pi, y + math.pi
+    return ((r + math.pi) % TWO_PI - math.pi, p, (y + math.pi) % TWO_PI - math.pi)
+
+
+def interpolate_euler(e0: np.ndarray, e1: np.ndarray, frac: float) -> np.ndarray:
+    """``interpolate_euler_floats`` of two (3,) attitudes, as an array."""
+    a = np.asarray(e0, dtype=np.float64)
+    b = np.asarray(e1, dtype=np.float64)
+    if a.shape != (3,) or b.shape != (3,):
+        raise ValueError(f"e0, e1: expected shape (3,), got {a.shape} and {b.shape}")
+    return np.array(interpolate_euler_floats(*a.tolist(), *b.tolist(), float(frac)))
