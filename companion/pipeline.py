@@ -572,13 +572,14 @@ class Pipeline:
             fh = fs
             k1h = k2h = 0.0
         elif self._gyro_mode:
-            k2 = torsion_from_rotation(v, _rot(R, w))
+            w_n = _rot(R, w)
+            w_avg_n = _rot(R, w_avg)
+            k2 = torsion_from_rotation(v, w_n)
             dk1 = fs.dk1_ds_per_m2
             a_avg_n = _rot(R, a_avg)
             fh = frenet_state(v, a_avg_n, A_n, self._min_speed, self._straight_accel)
             k1h = fh.k1_per_m
-            k2h = torsion_from_rotation(v, _rot(R, w_avg)) if fh.status is FrenetStatus.OK \
-                else 0.0
+            k2h = torsion_from_rotation(v, w_avg_n) if fh.status is FrenetStatus.OK else 0.0
         else:
             k2 = fs.k2_per_m
             dk1 = fs.dk1_ds_per_m2
@@ -598,7 +599,7 @@ class Pipeline:
             wf = kw
             if fh.status is FrenetStatus.OK:
                 wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
-            turns, weights = self._gyro.far_turns(v, speed, roll, pitch, a_avg_n, w_avg,
+            turns, weights = self._gyro.far_turns(v, speed, roll, pitch, a_avg_n, w_avg_n,
                                                   a_n, w, dw, psi_dot, wf)
             far_d, far_t = self._turns.near(v, turns, weights).tolist()
             # the blend, the series weighing ws = (1 - K_W) fade(h); the state at t0 first,

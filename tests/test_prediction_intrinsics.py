@@ -7,13 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from companion.geometry.rotations import turn_rate_radps
+from companion.geometry.rotations import R_ned_from_body, turn_rate_radps
 from companion.prediction.baselines import circular_continuation
 from companion.prediction.intrinsics import (
     GyroIntrinsics,
     HorizonGrid,
     SplitTurns,
     SteadyAverage,
+    carried_heading_rate,
     heading_rate_trend,
     path_rates,
     settling_path,
@@ -171,6 +172,28 @@ def test_heading_rate_trend_matches_finite_differences_of_the_heading_rate() -> 
     assert phi_dd == pytest.approx(dw[0])
 
 
+def test_carried_heading_rate_is_the_turn_rate_in_a_turn_and_zero_in_a_roll_about_v() -> None:
+    # a steady coordinated turn, climbing: the body turns about the vertical at the turn rate
+    w_turn, speed, gam = 0.2, 120.0, 0.1
+    for chi in (0.3, 2.0, -2.8):
+        vel = speed * np.array([math.cos(gam) * math.cos(chi), math.cos(gam) * math.sin(chi),
+                                -math.sin(gam)])
+        assert carried_heading_rate(vel, (0.0, 0.0, w_turn)) == pytest.approx(w_turn,
+                                                                                rel=1e-12)
+    # a 360 deg/s roll about the velocity (at 5 deg angle of attack): omega is along V,
+    # which it does not turn; the nose heading rate psi' would be taken for a turn
+    rng = np.random.default_rng(2)
+    for vel in rng.normal(0.0, 100.0, (20, 3)):
+        assert abs(carried_heading_rate(vel, 2 * math.pi * vel / np.linalg.norm(vel))) < 1e-12
+    alpha, rate = math.radians(5.0), 2 * math.pi
+    p_roll, r_roll = rate * math.cos(alpha), rate * math.sin(alpha)  # body axes, wings level
+    assert turn_rate_radps(0.0, alpha, 0.0, r_roll) == pytest.approx(r_roll / math.cos(alpha))
+    assert R_ned_from_body(np.array([0.0, alpha, 0.0])) @ np.array([p_roll, 0.0, r_roll]) \
+        == pytest.approx([rate, 0.0, 0.0])  # omega along the (level, north) velocity
+    # a vertical path: heading undefined, 0
+    assert carried_heading_rate((0.0, 0.0, -speed), (0.1, 0.2, 0.3)) == 0.0
+
+
 def test_steady_average_is_exact_on_constants_lagless_on_drifts_and_restarts_on_jumps() -> None:
     avg = SteadyAverage(jump_accel_mps2=0.5, jump_gyro_radps=0.01)
     a, w, j = (1.0, 28.0, -3.0), (0.01, 0.2, 0.08), (0.1, 0.0, -0.1)
@@ -211,8 +234,9 @@ def test_far_path_of_a_steady_turn_is_the_circle_whatever_the_weight() -> None:
     omega = (0.0, w_turn * math.sin(roll), w_turn * math.cos(roll))  # level: pitch 0
     ref = circular_continuation(np.zeros(3), vel, w_turn, H)
     for wf in (1.0, 0.3, 0.0):
+        omega_ned = R_ned_from_body(np.array([roll, 0.0, chi])) @ np.array(omega)
         d, tan = settling_path(g.grid, vel, *g.far_turns(
-            vel, vh, roll, 0.0, acc, omega, acc, omega, (0.0, 0.0, 0.0), w_turn, wf))
+            vel, vh, roll, 0.0, acc, omega_ned, acc, omega, (0.0, 0.0, 0.0), w_turn, wf))
         assert np.max(np.linalg.norm(d - ref, axis=1) / (vh * H)) < 1e-12
         assert np.max(np.abs(np.linalg.norm(tan, axis=1) - 1.0)) < 1e-12
 

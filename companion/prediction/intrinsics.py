@@ -16,9 +16,12 @@ blend K_W) and estimates what the far part needs without differentiating:
     The far-range path: a turn about the vertical (a steady turn is a helix about the
     vertical, Eq. 3) whose heading rate starts at the path's own rate chi'_p (from
     a_G: the true curvature now) and converges, with the path lag ``PATH_LAG_S``, to
-    the body's heading rate psi' (from the gyros). The body leads the path: the flight
-    path follows the attitude with the aerodynamic lag, so a difference between the
-    two is the turn rate still settling after a maneuver. The flight-path angle rate
+    the body's heading rate (from the gyros): in steady flight the rate at which the
+    body's rotation carries the velocity (``carried_heading_rate``: the heading rate
+    psi' in a steady turn, 0 in a steady roll about the velocity), in transients psi'.
+    The body leads the path: the flight path follows the attitude with the aerodynamic
+    lag, so a difference between the two is the turn rate still settling after a
+    maneuver. The flight-path angle rate
     gamma'_p (from a_G) fades with the same lag instead of being held: a constant
     gamma' is a loop, which a trimmed aircraft does not fly; the pull-ups and
     push-overs that gamma' shows settle. In transients the body heading rate's own
@@ -148,6 +151,24 @@ def path_rates(vel_ned_mps, acc_ned_mps2) -> tuple[float, float]:
         return 0.0, -ad * 0.0
     vh_dot = (vn * an + ve * ae) / vh
     return (vn * ae - ve * an) / vh2, (-vh * ad + vd * vh_dot) / v2
+
+
+def carried_heading_rate(vel_ned_mps, omega_ned_radps) -> float:
+    """chi'_b, rad/s: the heading rate at which a body rotation omega (NED) carries the
+    velocity, dV/dt = omega x V, as it does while the aerodynamic angles hold:
+    chi'_b = w_d - v_d (w_n v_n + w_e v_e) / v_h^2.
+
+    In a steady turn it is the body's heading rate psi'. In a roll about the velocity it
+    is 0, where psi' = (q sin phi + r cos phi) / cos theta swings with the roll (the nose
+    cones about V at the angle of attack) and would be taken for a turn. It has no 1/cos
+    theta: near a vertical attitude it does not amplify the gyro noise. 0 for a
+    vertical path (heading undefined)."""
+    vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
+    vh2 = vn * vn + ve * ve
+    if vh2 < _MIN_VH_MPS * _MIN_VH_MPS:
+        return 0.0
+    wn, we, wd = float(omega_ned_radps[0]), float(omega_ned_radps[1]), float(omega_ned_radps[2])
+    return wd - vd * (wn * vn + we * ve) / vh2
 
 
 def heading_rate_trend(roll: float, pitch: float, omega_body_radps, domega_body_radps2
@@ -451,15 +472,13 @@ class GyroIntrinsics:
     def reset(self) -> None:
         self.average.reset()
 
-    def steady_rates(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
-                     a_avg_ned_mps2, w_avg_body_radps) -> tuple[float, float, float]:
+    def steady_rates(self, vel_ned_mps, speed_mps: float, a_avg_ned_mps2,
+                     w_avg_ned_radps) -> tuple[float, float, float]:
         """(chi'_p, gamma'_p, chi'_b) of the steady model, each shrunk to its significance:
         the path rates against the accelerometer noise over |V|, the body's lead over the
-        path against the gyro noise."""
+        path (``carried_heading_rate`` of the averaged w) against the gyro noise."""
         cp, gp = path_rates(vel_ned_mps, a_avg_ned_mps2)
-        q, r = w_avg_body_radps[1], w_avg_body_radps[2]
-        ct = math.cos(pitch)
-        cb = (q * math.sin(roll) + r * math.cos(roll)) / ct if abs(ct) >= 1e-6 else cp
+        cb = carried_heading_rate(vel_ned_mps, w_avg_ned_radps)
         sig_p = self._sig_a / speed_mps
         cp_s = significant(cp, sig_p)
         gp_s = significant(gp, sig_p)
@@ -467,19 +486,23 @@ class GyroIntrinsics:
         return cp_s, gp_s, cp_s + significant(cb - cp, sig_lead)
 
     def far_turns(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
-                  a_avg_ned_mps2, w_avg_body_radps, a_ned_mps2, omega_body_radps,
+                  a_avg_ned_mps2, w_avg_ned_radps, a_ned_mps2, omega_body_radps,
                   domega_body_radps2, heading_rate_radps: float, steady_weight: float
                   ) -> tuple[tuple, tuple[float, ...]]:
         """The far-range path as ``settling_path`` parameter sets and their weights.
 
-        ``steady_weight`` (0..1) of the steady model (averaged a_G, w); the rest goes to
-        the transient model: instantaneous path rates (a_G), the body heading rate
-        ``heading_rate_radps`` and its trend psi'' over ``TREND_S`` (shorter when the bank
-        rate decays: the roll stops in |phi'/phi''|, the trend is carried half of that).
+        ``steady_weight`` (0..1) of the steady model (averaged a_G, and w in NED); the
+        rest goes to the transient model: instantaneous path rates (a_G), the nose's
+        heading rate ``heading_rate_radps`` psi' and its trend psi'' over ``TREND_S``
+        (shorter when the bank rate decays: the roll stops in |phi'/phi''|, the trend is
+        carried half of that). The transient reads a roll about the velocity as the start
+        of a turn, psi' leading the new turn by p tan(theta): in a reversal it is; in a
+        continuous aileron roll it is not, and only the steady model (which takes the
+        carried rate, 0 there) gets it right.
         """
         if steady_weight > 0.0:
-            cp, gp, cb = self.steady_rates(vel_ned_mps, speed_mps, roll, pitch,
-                                           a_avg_ned_mps2, w_avg_body_radps)
+            cp, gp, cb = self.steady_rates(vel_ned_mps, speed_mps, a_avg_ned_mps2,
+                                           w_avg_ned_radps)
             steady = (cp, gp, cb, 0.0, TREND_S)
             if steady_weight >= 1.0:
                 return (steady,), (1.0,)
