@@ -56,7 +56,8 @@ predictions have NaN arrays.
 Ground proximity (``companion.terrain``): with a terrain model (``Pipeline(params,
 terrain)``) and a geodetic origin (``push_origin``, from GPS_GLOBAL_ORIGIN or the
 config), each OK prediction is also evaluated, by the same blend, on the dense grid
-``GroundProximity.path_time_grid()`` (0 .. path_horizon_s every path_dt_s) and that path
+``GroundProximity.path_time_grid()`` (0 .. path_horizon_s every path_dt_s; in both modes
+the series' weight fades there with the horizon, as in gyro mode) and that path
 goes to ``GroundProximity.assess``; a prediction that is not OK gets
 ``assess_reactive`` (present clearance and the mode 1/2 envelopes) from the newest
 position sample when one is fresh. ``Prediction.alert`` is the latched level,
@@ -654,12 +655,16 @@ class Pipeline:
                 series_frenet_tangent(k1, k2, dk1, s[:nh], out=ser_t[:nh])
             d_hel = hel @ Fh
             d_ser = ser @ F
-            d_all = kw * d_hel + (1.0 - kw) * d_ser  # output horizons, then the GPWS grid
-            d_ned = d_all[:nh]
+            d_ned = kw * d_hel[:nh] + (1.0 - kw) * d_ser[:nh]  # Eq. 7
+            # the GPWS grid (to path_horizon_s): the series faded with the horizon as in
+            # gyro mode, the helix beyond; Eq. 6 is a short-range expansion, and its cubic
+            # term carried over kilometres puts the path where the aircraft cannot reach
+            path_ned_m = d_hel[nh:] + (1.0 - kw) * self._series_fade[nh:] * (d_ser[nh:]
+                                                                               - d_hel[nh:])
             d_ser = d_ser[:nh]
             pred_ned = d_ned + pos0
             pred_vel = speed * (kw * (hel_t[:nh] @ Fh) + (1.0 - kw) * (ser_t[:nh] @ F))
-            helix_ned_m, path_ned_m = d_hel[:nh], d_all[nh:]
+            helix_ned_m = d_hel[:nh]
             avg_helix = far_series = None
         head = dict(
             status=Status.OK, t0_us=t0_us, t_us=t_us, horizons_s=self._horizons,
