@@ -702,7 +702,8 @@ class Pipeline:
             "helix_pred_ned_m": helix + pos0,
             "series_pred_ned_m": d_ser + pos0,
             "pred_body_m": d_ned @ np.array(R).reshape(3, 3),
-            "cones_ned_m": cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max)
+            "cones_ned_m": cone_edges(pos0, vel, a_arr, h, self._steps, self._n_max,
+                                      lift_axis_ned=(-R[2], -R[5], -R[8]))
             if self._cones else self._no_cones,
             "baselines_ned_m": {
                 "straight": straight_bl,

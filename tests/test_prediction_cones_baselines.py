@@ -94,6 +94,21 @@ def test_pull_edge_is_above_and_push_edge_below_the_prediction() -> None:
     assert np.all(e[0, 2, :, 1] > 0) and np.all(e[0, 3, :, 1] < 0)
 
 
+def test_inverted_the_pull_edge_goes_toward_the_ground() -> None:
+    """Straight and level, inverted (lift axis, body -z, pointing down): n_z = -1, and a
+    pull steps the force along the lift axis, so the pull edge falls and the push edge
+    rises; upright (or without the body axis, Eq. 17's upright flight) the other way."""
+    V, a = _turn_state(0.0)  # level, straight: the specific force holds the aircraft up
+    pos0 = np.zeros(3)
+    upright = cone_edges(pos0, V, a, H, (1.0,), 4.0, lift_axis_ned=(0.0, 0.0, -1.0))
+    inverted = cone_edges(pos0, V, a, H, (1.0,), 4.0, lift_axis_ned=(0.0, 0.0, 1.0))
+    assert np.array_equal(upright, cone_edges(pos0, V, a, H, (1.0,), 4.0))
+    assert np.allclose(upright[0, 0, :, 2], -0.5 * G * H ** 2)  # pull: up
+    assert np.allclose(inverted[0, 0, :, 2], 0.5 * G * H ** 2)  # pull: down
+    assert np.allclose(inverted[0, 1, :, 2], -0.5 * G * H ** 2)  # push: up
+    assert np.allclose(inverted[0, :, :, 1], 0.0)  # no balanced bank below n_z = 1
+
+
 def test_baselines_on_a_known_state() -> None:
     pos0 = np.array([1.0, 2.0, -100.0])
     V = np.array([100.0, 50.0, -5.0])

@@ -9,8 +9,11 @@ acceleration normal to the velocity.
 Definitions (NED, from the c.g. velocity V and inertial acceleration a at t0):
 - t = V/|V|; u = unit normal to t in the vertical plane, pointing up; r = t x u
   (to the right). The lift-like specific force f_perp = (a - g)_perp =
-  n_z g (cos mu u + sin mu r): n_z >= 0 is the normal load factor, mu its bank
-  about the velocity (positive right wing down), a'_perp = g_perp + f'_perp.
+  n_z g (cos mu u + sin mu r): n_z is the normal load factor, mu its bank about the
+  velocity (positive right wing down), a'_perp = g_perp + f'_perp. Eq. 17 has the
+  aircraft upright, n_z >= 0; given the body's lift axis (-z body), f_perp pointing
+  away from it (inverted flight, a push) is n_z < 0 with mu the bank of the lift
+  axis, so a pull still steps along the lift axis, toward the ground when inverted.
 - The balanced-turn bank of a load factor n is phi(n) = arccos(1/n) for n >= 1
   (0 below); Eq. 17, cos(phi + d(phi)) = 1/(n_z + dn_z), gives
   d(phi) = phi(n_z + dn_z) - phi(n_z).
@@ -42,8 +45,10 @@ def balanced_bank_rad(n: float) -> float:
 
 def cone_accelerations(vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray,
                        load_factor_steps: tuple[float, ...] | np.ndarray, n_max: float,
-                       g_mps2: float = G_MPS2) -> np.ndarray:
-    """Stepped normal accelerations a'_perp ``(C, 4, 3)`` NED for the cone edges."""
+                       g_mps2: float = G_MPS2, lift_axis_ned=None) -> np.ndarray:
+    """Stepped normal accelerations a'_perp ``(C, 4, 3)`` NED for the cone edges.
+
+    ``lift_axis_ned``: the body -z axis in NED (None: upright flight assumed)."""
     v0, v1, v2 = (float(x) for x in vel_ned_mps)
     speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     t = (v0 / speed, v1 / speed, v2 / speed)
@@ -64,6 +69,11 @@ def cone_accelerations(vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray,
     fr = f[0] * r[0] + f[1] * r[1] + f[2] * r[2]
     nz = math.hypot(fu, fr) / g_mps2
     mu = math.atan2(fr, fu)
+    if lift_axis_ned is not None:
+        lu = lift_axis_ned[0] * u[0] + lift_axis_ned[1] * u[1] + lift_axis_ned[2] * u[2]
+        lr = lift_axis_ned[0] * r[0] + lift_axis_ned[1] * r[1] + lift_axis_ned[2] * r[2]
+        if fu * lu + fr * lr < 0.0:  # the force points away from the lift axis
+            nz, mu = -nz, mu + math.pi
     gt = g_mps2 * t[2]
     gp0, gp1, gp2 = -gt * t[0], -gt * t[1], g_mps2 - gt * t[2]
     u0, u1, u2 = u
@@ -90,15 +100,17 @@ def cone_accelerations(vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray,
 
 def cone_edges(pos0_ned_m: np.ndarray, vel_ned_mps: np.ndarray, acc_ned_mps2: np.ndarray,
                horizons_s: np.ndarray, load_factor_steps: tuple[float, ...] | np.ndarray,
-               n_max: float, g_mps2: float = G_MPS2, out: np.ndarray | None = None
-               ) -> np.ndarray:
+               n_max: float, g_mps2: float = G_MPS2, out: np.ndarray | None = None,
+               lift_axis_ned=None) -> np.ndarray:
     """Edge paths ``(C, 4, H, 3)`` NED: R(t0) + V h + a'_perp h^2/2 at the horizons ``(H,)``.
 
     ``acc_ned_mps2`` is the c.g. inertial acceleration a_G in NED; ``vel_ned_mps`` must
-    be nonzero (the pipeline calls this only above the minimum speed).
+    be nonzero (the pipeline calls this only above the minimum speed);
+    ``lift_axis_ned`` as for ``cone_accelerations``.
     """
     h = np.asarray(horizons_s, dtype=np.float64)
-    acc = cone_accelerations(vel_ned_mps, acc_ned_mps2, load_factor_steps, n_max, g_mps2)
+    acc = cone_accelerations(vel_ned_mps, acc_ned_mps2, load_factor_steps, n_max, g_mps2,
+                             lift_axis_ned)
     base = np.asarray(pos0_ned_m, dtype=np.float64) + h[:, None] * np.asarray(vel_ned_mps)
     half_h2 = 0.5 * h * h
     if out is None:
