@@ -21,13 +21,12 @@ blend K_W) and estimates what the far part needs without differentiating:
     psi' in a steady turn, 0 in a steady roll about the velocity), in transients psi'.
     The body leads the path: the flight path follows the attitude with the aerodynamic
     lag, so a difference between the two is the turn rate still settling after a
-    maneuver. The flight-path angle rate
-    gamma'_p (from a_G) fades with the same lag instead of being held: a constant
-    gamma' is a loop, which a trimmed aircraft does not fly; the pull-ups and
-    push-overs that gamma' shows settle. In transients the body heading rate's own
-    trend psi'' (from the gyro derivative of the smoother, no second differentiation)
-    is carried for ``TREND_S``, less when the bank rate is already decaying (the roll
-    stops in |phi'/phi''|).
+    maneuver. The flight-path angle rate gamma'_p (from a_G) fades with the same lag
+    instead of being held: a constant gamma' is a loop, which a trimmed aircraft does
+    not fly; the pull-ups and push-overs that gamma' shows settle. In transients the
+    trend psi'' of psi' (from the gyro derivative of the smoother, no second
+    differentiation) is carried for ``TREND_S``, less when the bank rate is already
+    decaying (the roll stops in |phi'/phi''|).
 
 Every correction that an estimate cannot tell from its noise is shrunk to zero:
 x -> x (1 - exp(-(x / (k sigma))^2)), ``k = SIGNIFICANCE_SIGMAS`` and sigma the smoother's
