@@ -199,9 +199,11 @@ def test_daemon_asks_a_slow_autopilot_for_its_streams(tmp_path: Path) -> None:
     sock.setblocking(False)
     commands, requests = [], []
     parser = mavlink.MAVLink(None)
-    t_end = time.monotonic() + 6.0
+    t_end = time.monotonic() + 10.0
     k = 0
-    while time.monotonic() < t_end and len(commands) < 3:
+    # the origin request goes out right after the three interval commands, as a datagram of
+    # its own: wait for it too (a loaded machine can deliver the four in two reads)
+    while time.monotonic() < t_end and (len(commands) < 3 or not requests):
         if k % 20 == 0:
             sock.sendto(mavlink.MAVLink_heartbeat_message(
                 mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 4, 3
