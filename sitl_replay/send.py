@@ -234,18 +234,19 @@ def send_records(records: list[tuple[int, bytes]], link: str, speed: float = 1.0
     t_start = t_begin + START_LEAD_S
     i = 0
     with interrupt_flag() as stop:
+        stopped = stop.is_set  # looked up once: the loop runs per packet
         try:
             for i in range(n):
                 packet = records[i][1]
                 if paced:
                     target = t_start + offsets_s[i]
-                    while (left := target - (now := perf())) > 0.0 and not stop.is_set():
+                    while (left := target - (now := perf())) > 0.0 and not stopped():
                         if left > SPIN_S:
                             lk.wait(min(left - SPIN_S, MAX_WAIT_S))
                     errors[i] = now - target
                 elif i % DRAIN_EVERY == 0:
                     lk.drain()
-                if stop.is_set():
+                if stopped():
                     break
                 lk.send(packet)
                 if lk.pending:
@@ -255,11 +256,9 @@ def send_records(records: list[tuple[int, bytes]], link: str, speed: float = 1.0
             else:
                 i = n
                 t_end = perf() + linger_s
-                while (left := t_end - perf()) > 0 and not stop.is_set():
+                while (left := t_end - perf()) > 0 and not stopped():
                     lk.wait(min(left, MAX_WAIT_S))
                     flush()
-        except KeyboardInterrupt:
-            stop.set()
         finally:
             result.interrupted = stop.is_set()
             lk.drain()

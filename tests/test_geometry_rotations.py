@@ -100,8 +100,7 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _about_body_y(R: np.ndarray, angle_rad: float) -> np.ndarray:
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return R @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return R @ R_ned_from_body(np.array([0.0, angle_rad, 0.0]))
 
 
 @pytest.mark.parametrize("zenith", [True, False])

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from test_pipeline_flight import feed
 
-from companion.geometry.rotations import euler_from_R_ned_from_body
+from companion.geometry.rotations import R_ned_from_body, euler_from_R_ned_from_body
 from companion.pipeline import Pipeline
 from companion.samples import AttitudeSample, ImuSample, PositionSample, Status
 from companion.service.config import load_config
@@ -22,19 +22,12 @@ ROOT = Path(__file__).resolve().parents[1]
 G_NED = np.array([0.0, 0.0, 9.80665])
 
 
-def _rot_x(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rot_z(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+def _about(axis: int, angle_rad: float) -> np.ndarray:
+    """The rotation by ``angle_rad`` about x (0), y (1) or z (2): R_ned_from_body of the
+    Euler triple with that one angle."""
+    e = np.zeros(3)
+    e[axis] = angle_rad
+    return R_ned_from_body(e)
 
 
 def roll_stream(duration_s: float, imu_offset_body_m, *, speed_mps: float = 121.92,
@@ -46,7 +39,7 @@ def roll_stream(duration_s: float, imu_offset_body_m, *, speed_mps: float = 121.
     t (s) as a function). L_IB(t) = Rz(track) Rx(P t) Ry(alpha): body x alpha above the
     velocity, rolled about it."""
     rng = np.random.default_rng(seed)
-    path = _rot_z(track_rad)
+    path = _about(2, track_rad)
     vel = speed_mps * path[:, 0]
     pos0 = np.array([0.0, 0.0, -1000.0])
     w_body = roll_rate_radps * np.array([math.cos(alpha_rad), 0.0, math.sin(alpha_rad)])
@@ -56,7 +49,7 @@ def roll_stream(duration_s: float, imu_offset_body_m, *, speed_mps: float = 121.
     for i in range(round(duration_s * 200)):
         t_us = t0_us + 5000 * i
         t = (t_us - t0_us) * 1e-6
-        R = path @ _rot_x(roll_rate_radps * t) @ _rot_y(alpha_rad)
+        R = path @ _about(0, roll_rate_radps * t) @ _about(1, alpha_rad)
         if i % 4 == 0:
             out.append(("att", AttitudeSample(t_us, euler_from_R_ned_from_body(R))))
             out.append(("pos", PositionSample(t_us, pos0 + vel * t, vel.copy())))

@@ -154,8 +154,8 @@ def path_rates(vel_ned_mps, acc_ned_mps2) -> tuple[float, float]:
 
 def carried_heading_rate(vel_ned_mps, omega_ned_radps) -> float:
     """chi'_b, rad/s: the heading rate at which a body rotation omega (NED) carries the
-    velocity, dV/dt = omega x V, as it does while the aerodynamic angles hold:
-    chi'_b = w_d - v_d (w_n v_n + w_e v_e) / v_h^2.
+    velocity, the path rate ``path_rates`` gives for dV/dt = omega x V (as while the
+    aerodynamic angles hold).
 
     In a steady turn it is the body's heading rate psi'. In a roll about the velocity it
     is 0, where psi' = (q sin phi + r cos phi) / cos theta swings with the roll (the nose
@@ -163,11 +163,8 @@ def carried_heading_rate(vel_ned_mps, omega_ned_radps) -> float:
     theta: near a vertical attitude it does not amplify the gyro noise. 0 for a
     vertical path (heading undefined)."""
     vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
-    vh2 = vn * vn + ve * ve
-    if vh2 < _MIN_VH_MPS * _MIN_VH_MPS:
-        return 0.0
     wn, we, wd = float(omega_ned_radps[0]), float(omega_ned_radps[1]), float(omega_ned_radps[2])
-    return wd - vd * (wn * vn + we * ve) / vh2
+    return path_rates(vel_ned_mps, (we * vd - wd * ve, wd * vn - wn * vd, wn * ve - we * vn))[0]
 
 
 def heading_rate_trend(roll: float, pitch: float, omega_body_radps, domega_body_radps2

@@ -18,16 +18,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="print only OK or the errors")
 
 
+def _report(errors: list[str]) -> int:
+    for line in errors:
+        print(line, file=sys.stderr)
+    print(f"{len(errors)} error{'s' if len(errors) != 1 else ''}", file=sys.stderr)
+    return 2
+
+
 def main(args: argparse.Namespace) -> int:
     try:
         config = load_config(args.config)
     except ConfigError as exc:
-        for line in exc.errors:
-            print(line, file=sys.stderr)
-        print(f"{len(exc.errors)} error{'s' if len(exc.errors) != 1 else ''}", file=sys.stderr)
-        return 2
+        return _report(exc.errors)
     from companion.service.engine import make_terrain
-    from companion.service.predlog import open_problem
+    from companion.service.predlog import open_error, open_problem
     from companion.service.terrain_files import TerrainFileError
 
     errors = []
@@ -38,13 +42,9 @@ def main(args: argparse.Namespace) -> int:
     path = config["output"]["predictions_path"]
     problem = open_problem(path) if path else None
     if problem:
-        errors.append(f"{config.source}: output.predictions_path: {path}: cannot open the "
-                      f"prediction log ({problem})")
+        errors.append(f"{config.source}: {open_error(path, problem)}")
     if errors:
-        for line in errors:
-            print(line, file=sys.stderr)
-        print(f"{len(errors)} error{'s' if len(errors) != 1 else ''}", file=sys.stderr)
-        return 2
+        return _report(errors)
     print(f"{config.source}: OK")
     if not args.quiet:
         print("# effective configuration (defaults overlaid with the file)")

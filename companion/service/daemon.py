@@ -64,7 +64,7 @@ class PredictionLogError(ValueError):
 
 
 def _open_predlog(config: Config):
-    from companion.service.predlog import PredictionLog
+    from companion.service.predlog import PredictionLog, open_error
 
     out = config["output"]
     path = out["predictions_path"]
@@ -76,8 +76,7 @@ def _open_predlog(config: Config):
                              flush_interval_s=float(out["flush_interval_s"]))
     except OSError as exc:
         where = f": {exc.filename}" if exc.filename and str(exc.filename) != str(path) else ""
-        raise PredictionLogError(f"output.predictions_path: {path}: cannot open the prediction "
-                                 f"log ({exc.strerror or exc}{where})") from None
+        raise PredictionLogError(open_error(path, f"{exc.strerror or exc}{where}")) from None
 
 
 class Daemon:

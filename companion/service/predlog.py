@@ -175,6 +175,11 @@ def prediction_line(pred: Prediction, *, log_cones: bool = False) -> bytes:
     return _dumps(prediction_record(pred, log_cones=log_cones)) + b"\n"
 
 
+def open_error(path: str | Path, why: str) -> str:
+    """The config error for a prediction log that cannot be opened (``run``, ``check-config``)."""
+    return f"output.predictions_path: {path}: cannot open the prediction log ({why})"
+
+
 def open_problem(path: str | Path) -> str | None:
     """Why ``PredictionLog(path)`` would fail to open, found without creating anything
     (for ``check-config``), or None. Permissions are those of the calling user, which

@@ -72,9 +72,10 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
     # the engine's own): refcounting frees everything, a collection would only walk the heap
     gc.disable()
     with interrupt_flag() as stop:
+        stopped = stop.is_set  # looked up once: the loop runs per message
         try:
             for stamp, frame in iter_tlog(data, frames):
-                if stop.is_set():
+                if stopped():
                     break
                 n += 1
                 handle(frame, stamp)

@@ -108,7 +108,7 @@ def _format_q(q: float) -> str:
     return repr(float(f"{q:.4g}"))
 
 
-LAYOUT = ("cannot set accel_q and gyro_q in this layout (a block 'smoother:' at the start "
+_UNEDITABLE = ("cannot set accel_q and gyro_q in this layout (a block 'smoother:' at the start "
           "of a line is needed); the file is unchanged")
 
 
@@ -145,7 +145,7 @@ def write_q(path: str, accel_q: str, gyro_q: str) -> list[tuple[int, str | None,
                   if re.match(r"smoother:\s*(#.*)?$", line.rstrip("\r\n"))), None)
     if start is None:
         if "smoother" in _top_level_keys(text):
-            raise UsageError(f"{path}: smoother: {LAYOUT}")
+            raise UsageError(f"{path}: smoother: {_UNEDITABLE}")
         start = len(lines)
         insert(start, "smoother:\n")
     end = next((i for i in range(start + 1, len(lines)) if re.match(r"[^\s#]", lines[i])),
@@ -181,7 +181,7 @@ def write_q(path: str, accel_q: str, gyro_q: str) -> list[tuple[int, str | None,
     except (yaml.YAMLError, AttributeError):
         ok = False
     if not ok:
-        raise UsageError(f"{path}: smoother: {LAYOUT}")
+        raise UsageError(f"{path}: smoother: {_UNEDITABLE}")
     p = p.resolve()  # a symlinked config: write the file it points to, keep the link
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
     try:
