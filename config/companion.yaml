@@ -66,11 +66,6 @@ link:
   # ground station that went away, or a sender's old port, is dropped. 0 keeps them all.
   # [0, 3600] s. Default 10.
   udp_peer_timeout_s: 10.0
-  # udpin: our output goes to every address the link has heard from; one silent for this
-  # long no longer gets it (the last one heard always does) until it sends again, so a
-  # ground station that went away, or a sender's old port, is dropped. 0 keeps them all.
-  # [0, 3600] s. Default 10.
-  udp_peer_timeout_s: 10.0
   # MAVLink 2 signing: file holding the 32-byte secret key (32 raw bytes or 64 hex
   # digits), which must have mode 0600 or the daemon refuses to start (exit 2). With a
   # key everything we send is signed, and signed input is checked (bad signatures and

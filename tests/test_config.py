@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import socket
 import subprocess
@@ -153,6 +154,26 @@ def test_yaml_syntax_error_names_line() -> None:
     assert e.startswith("<config>: not valid YAML (line")
 
 
+def test_a_key_given_twice_is_an_error_naming_each_repeat_and_its_line() -> None:
+    # plain YAML keeps the last silently: the first edit would seem to have no effect
+    text = ("schema_version: 1\n"
+            "prediction:\n"
+            "  output_rate_hz: 10\n"
+            "  horizons_s: [1, 2]\n"
+            "  output_rate_hz: 20\n"
+            "link: {url: 'udpin::14550', url: 'udpin::14551'}\n"
+            "prediction: {}\n")
+    assert _errors(text) == [
+        "<config>: prediction.output_rate_hz: given twice (again at line 5); keep one",
+        "<config>: link.url: given twice (again at line 6); keep one",
+        "<config>: prediction: given twice (again at line 7); keep one"]
+
+
+def test_the_same_key_in_two_sections_is_not_a_repeat() -> None:
+    c = load_config(text="schema_version: 1\ncones: {n_max: 5}\ngpws: {n_max: 6}\n")
+    assert (c["cones"]["n_max"], c["gpws"]["n_max"]) == (5.0, 6.0)
+
+
 def test_user_file_overrides_only_its_keys() -> None:
     c = load_config(text="schema_version: 1\nprediction:\n  horizons_s: [0.5, 1.5]\n")
     assert c.pipeline_params().prediction.horizons_s == (0.5, 1.5)
@@ -192,6 +213,20 @@ def test_check_config_reports_all_errors_exit_2_without_traceback(tmp_path: Path
     assert lines == [f"{bad}: link.urll: unknown key (did you mean link.url?)",
                      f"{bad}: link.stale_after_s: must be within (0, 10] s, got -1",
                      "2 errors"]
+
+
+def test_check_config_into_a_pipe_its_reader_closed_stops_without_a_traceback() -> None:
+    # `companion check-config FILE | head -1` once head has gone: every write fails
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "check-config",
+                               str(ROOT / "config" / "f16.yaml")],
+                              stdout=w, stderr=subprocess.PIPE, timeout=60)
+    finally:
+        os.close(w)
+    assert proc.returncode == 141, proc.stderr
+    assert proc.stderr == b""
 
 
 @pytest.mark.parametrize("command", [["run"], ["replay", "x.tlog", "--predictions", "o.jsonl"]])

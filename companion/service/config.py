@@ -267,9 +267,41 @@ def _did_you_mean(word: str, options) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
+class _StrictLoader(yaml.SafeLoader):
+    """A safe loader that notes every key given twice in one mapping, which plain YAML
+    loading resolves silently by keeping the last (an edit that seems to take no
+    effect). The loader's ``duplicates`` lists (dotted key, line of the repeat)."""
+
+    def __init__(self, stream) -> None:
+        super().__init__(stream)
+        self.duplicates: list[tuple[str, int]] = []
+        self._path: list[str] = []
+
+    def construct_mapping(self, node, deep=False):
+        seen: set = set()
+        for key_node, value_node in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                repeated = key in seen
+                seen.add(key)
+            except TypeError:  # an unhashable key: the base class reports it
+                break
+            if repeated:
+                self.duplicates.append((".".join([*self._path, str(key)]),
+                                        key_node.start_mark.line + 1))
+            if isinstance(value_node, yaml.MappingNode):
+                self._path.append(str(key))
+                try:
+                    self.construct_object(value_node, deep=True)  # here, under its key
+                finally:
+                    self._path.pop()
+        return super().construct_mapping(node, deep=deep)
+
+
 def _read_yaml(text: str, name: str) -> tuple[dict | None, list[str]]:
+    loader = _StrictLoader(text)
     try:
-        data = yaml.safe_load(text)
+        data = loader.get_single_data()
     except yaml.YAMLError as exc:
         where = ""
         mark = getattr(exc, "problem_mark", None)
@@ -277,6 +309,11 @@ def _read_yaml(text: str, name: str) -> tuple[dict | None, list[str]]:
             where = f" (line {mark.line + 1}, column {mark.column + 1})"
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         return None, [f"{name}: not valid YAML{where}: {problem}"]
+    finally:
+        loader.dispose()
+    if loader.duplicates:
+        return None, [f"{name}: {key}: given twice (again at line {line}); keep one"
+                      for key, line in loader.duplicates]
     if data is None:
         return {}, []
     if not isinstance(data, dict):

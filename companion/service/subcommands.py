@@ -5,7 +5,7 @@ its docstring is the subcommand's description. Only the chosen subcommand's
 module is imported, so ``--help`` stays fast and one subcommand's heavy
 dependencies (JSBSim, matplotlib) never load for another.
 Exit status: 0 success, 1 runtime failure, 2 bad usage, bad input or bad config,
-130 interrupted (Ctrl-C).
+130 interrupted (Ctrl-C), 141 output pipe closed by its reader.
 """
 
 from __future__ import annotations
@@ -13,7 +13,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator
 
@@ -44,6 +46,11 @@ def make_main(
             return int(module.main(args) or 0)
         except KeyboardInterrupt:
             return 130
+        except BrokenPipeError:
+            # stdout closed by the reader (``| head``): stop quietly, as a shell tool does;
+            # stdout goes to /dev/null so the interpreter's own flush at exit cannot fail
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 141  # 128 + SIGPIPE, what a shell reports for it
 
     return main
 
