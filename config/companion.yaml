@@ -61,10 +61,11 @@ link:
   # so). [0.01, 10] s, default 0.1; [0.1, 300] s, default 5; initial <= max.
   reconnect_initial_s: 0.1
   reconnect_max_s: 5.0
-  # udpin: our output goes to every address the link has heard from; one silent for this
-  # long no longer gets it (the last one heard always does) until it sends again, so a
-  # ground station that went away, or a sender's old port, is dropped. 0 keeps them all.
-  # [0, 3600] s. Default 10.
+  # udpin: our output goes to every address the link has heard a valid MAVLink frame
+  # from (signed, when require_signed_input; at most 16, the longest silent making room);
+  # one silent for this long no longer gets it (the last one heard always does) until it
+  # sends again, so a ground station that went away, or a sender's old port, is dropped.
+  # 0 keeps them (up to the 16). [0, 3600] s. Default 10.
   udp_peer_timeout_s: 10.0
   # MAVLink 2 signing: file holding the 32-byte secret key (32 raw bytes or 64 hex
   # digits), which must have mode 0600 or the daemon refuses to start (exit 2). With a

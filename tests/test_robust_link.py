@@ -298,6 +298,7 @@ def test_a_udp_listener_stops_sending_to_a_peer_silent_past_its_timeout() -> Non
             deadline = time.monotonic() + 2.0
             while not link.read() and time.monotonic() < deadline:
                 time.sleep(0.01)
+            link.accept_sender()  # as the daemon does once it found a frame in it
 
         hear_from(peers[0])
         hear_from(peers[1])
@@ -314,6 +315,77 @@ def test_a_udp_listener_stops_sending_to_a_peer_silent_past_its_timeout() -> Non
         link.close()
         for p in peers:
             p.close()
+
+
+def test_a_udp_listener_answers_at_most_max_peers_the_longest_silent_making_room(
+        caplog) -> None:
+    """A flood of senders (forged source addresses, a scan) cannot grow the set our output
+    goes to, nor the time a write takes: the newest ``max_peers`` get it, logged."""
+    from companion.link.udp_listener import UdpListener
+
+    port = free_port()
+    link = UdpListener("127.0.0.1", port, max_peers=3)
+    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(5)]
+    try:
+        for p in peers:
+            p.bind(("127.0.0.1", 0))
+            p.settimeout(0.2)
+            p.sendto(b"frame", ("127.0.0.1", port))
+            deadline = time.monotonic() + 2.0
+            while not link.read() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            link.accept_sender()
+        assert link.peers == [p.getsockname() for p in peers[2:]]
+        assert (link.peers_added, link.peers_evicted) == (5, 2)
+        link.write(b"out")
+        got = []
+        for p in peers:
+            try:
+                got.append(p.recv(64) == b"out")
+            except TimeoutError:
+                got.append(False)
+        assert got == [False, False, True, True, True]
+        assert sum("forgetting" in r.getMessage() for r in caplog.records) == 2
+    finally:
+        link.close()
+        for p in peers:
+            p.close()
+
+
+def test_a_daemon_on_udpin_answers_a_mavlink_peer_and_not_a_sender_of_garbage(
+        tmp_path: Path) -> None:
+    """A stray datagram (a byte of garbage, a port scan) to our port does not make its
+    sender a destination of our output; a sender of valid MAVLink frames is one, and
+    gets the HEARTBEAT and the trajectory."""
+    port = free_port()
+    cfg = write_config(tmp_path / "c.yaml", link=LINK)
+    d = DaemonProc(tmp_path, cfg, f"udpin:127.0.0.1:{port}")
+    stray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stray.bind(("127.0.0.1", 0))
+    stray.settimeout(0.1)
+    feeder = UdpFeeder(port)
+    try:
+        assert d.wait_for(d.ready, 20), "\n".join(d.stderr)
+        for _ in range(5):
+            stray.sendto(b"\xfd\x00garbage", ("127.0.0.1", port))
+        feeder.play(_records(tmp_path, 3.0), speed=2.0)
+        assert d.wait_for(lambda: feeder.of_type("TRAJECTORY_REPRESENTATION_WAYPOINTS"), 10)
+        assert feeder.of_type("HEARTBEAT")
+        for _ in range(5):
+            stray.sendto(b"\x00", ("127.0.0.1", port))
+        time.sleep(0.5)  # five heartbeats at 10 Hz, outputs at 20 Hz, had it been a peer
+        heard = b""
+        try:
+            while True:
+                heard += stray.recv(65536)
+        except TimeoutError:
+            pass
+        assert heard == b""
+        assert d.log_has(f"sending to 127.0.0.1:{feeder.sock.getsockname()[1]}")
+    finally:
+        feeder.close()
+        stray.close()
+        assert d.stop() == 0
 
 
 def test_a_tcp_autopilot_that_comes_up_after_us_is_waited_for(tmp_path: Path) -> None:

@@ -135,9 +135,14 @@ def test_the_daemon_signs_its_output_and_drops_unsigned_input(tmp_path: Path) ->
     d = DaemonProc(tmp_path, cfg, f"udpin:127.0.0.1:{port}")
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.settimeout(0.2)
+    unsigned = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    unsigned.settimeout(0.5)
     try:
         assert d.wait_for(d.ready, 20)
         tx, plain = _pymav(KEY, sysid=1), _pymav(None, sysid=1)
+        # a sender of unsigned frames only: not a peer, it hears nothing of ours
+        unsigned.sendto(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(
+            _pymav(None, sysid=255)), ("127.0.0.1", port))
         for _ in range(3):  # signed: the daemon learns its peer from it
             s.sendto(mavlink2.MAVLink_heartbeat_message(1, 8, 0, 0, 4, 3).pack(tx),
                      ("127.0.0.1", port))
@@ -155,7 +160,10 @@ def test_the_daemon_signs_its_output_and_drops_unsigned_input(tmp_path: Path) ->
             got += [m for m in (rx.parse_buffer(bytearray(data)) or [])
                     if m.get_type() == "HEARTBEAT"]
         assert len(got) >= 3 and rx.signing.goodsig_count >= 3 and rx.signing.badsig_count == 0
-        assert d.wait_for(lambda: any("unsigned 3" in x for x in d.statuses()), 5), d.statuses()
+        assert d.wait_for(lambda: any("unsigned 4" in x for x in d.statuses()), 5), d.statuses()
+        with pytest.raises(TimeoutError):
+            unsigned.recv(4096)
     finally:
         s.close()
+        unsigned.close()
         assert d.stop() == 0

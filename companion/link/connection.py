@@ -4,8 +4,9 @@ Accepted: ``udpin:HOST:PORT`` (``udp:`` is the same), ``udpout:HOST:PORT``,
 ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, a serial device ``/dev/ttyX[,BAUD]`` (pyserial).
 A UDP listen address without a host (``udpin::14550``, ``udpin:14550``) listens on
 127.0.0.1: nothing is exposed beyond the machine unless the config names an address.
-The framing and decoding are ours (``companion.link.decode``), so only the transport
-of pymavlink is used; .tlog files are read by ``companion replay``.
+The framing and decoding are ours (``companion.link.decode``), and so is the ``udpin``
+transport (``companion.link.udp_listener``: output only to senders of valid frames);
+the other transports are pymavlink's. .tlog files are read by ``companion replay``.
 """
 
 from __future__ import annotations
@@ -15,15 +16,18 @@ import socket
 from pymavlink import mavutil
 
 from companion.link.mav import mavlink  # noqa: F401  (MAVLINK20 before mavutil)
+from companion.link.udp_listener import RCVBUF_BYTES, UdpListener
 from companion.link.url import LinkError, LinkUrl, parse_url
 
 __all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
 
 TCP_CONNECT_TIMEOUT_S = 1.0
 
+
 class Link:
     """An open link: ``fileno()`` for select, ``read()`` (non-blocking, b"" when
-    nothing is waiting), ``write(packet)``, ``close()``."""
+    nothing is waiting), ``accept_sender()`` once what was read held a valid frame,
+    ``write(packet)``, ``close()``."""
 
     def __init__(self, url: LinkUrl, *, source_system: int, source_component: int,
                  udp_peer_timeout_s: float = 0.0) -> None:
@@ -31,8 +35,16 @@ class Link:
         kwargs = {"source_system": source_system, "source_component": source_component,
                   "dialect": "common",
                   "retries": 0}  # tcp: one connect attempt, no sleeps (reconnect.py retries)
+        self.is_listener = url.scheme in ("udpin", "tcpin")
+        self._udp: UdpListener | None = None
         if url.scheme == "udpin":
-            _claim_udp_port(url)
+            host, _, port = url.target.rpartition(":")
+            try:
+                self._udp = UdpListener(host, int(port), peer_timeout_s=udp_peer_timeout_s)
+            except OSError as exc:
+                raise OSError(f"{url}: cannot listen: {exc.strerror or exc} (is another "
+                              "companion or MAVLink tool on that port?)") from None
+            return
         old_timeout = socket.getdefaulttimeout()
         try:
             if url.scheme == "serial":
@@ -53,21 +65,12 @@ class Link:
             port.write_timeout = 0  # never block the loop on a peer that does not read
         if isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM:
             try:
-                port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
-                if url.scheme == "udpin":
-                    # pymavlink binds with SO_REUSEADDR, which lets a second program bind
-                    # the same port and take every datagram; without it, its bind fails
-                    port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
+                port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
             except OSError:
                 pass
-        if url.scheme == "udpin" and udp_peer_timeout_s > 0:
-            # pymavlink sends to every address heard from; one silent this long is dropped
-            # (it keeps the last), and comes back with its next datagram
-            self._conn.timeout = udp_peer_timeout_s
-        self.is_listener = url.scheme in ("udpin", "tcpin")
 
     def fileno(self) -> int:
-        return self._conn.fd
+        return self._udp.fileno() if self._udp is not None else self._conn.fd
 
     def read(self) -> bytes:
         """Waiting bytes, b"" if none. Raises OSError when the link is gone: a serial
@@ -80,19 +83,29 @@ class Link:
             if not data:
                 raise ConnectionError(f"{self.url}: closed by the peer")
             return data
-        data = self._conn.recv(65536) if self.url.scheme != "udpin" else self._conn.recv()
+        if self._udp is not None:
+            return self._udp.read()
+        data = self._conn.recv(65536)
         if not data:
             return b""
         return data if isinstance(data, bytes) else bytes(data, "latin-1") \
             if isinstance(data, str) else bytes(data)
 
+    def accept_sender(self) -> None:
+        """The datagram read last held a valid MAVLink frame: its sender may have our
+        output (udpin; nothing to do for the other links, which have one peer)."""
+        if self._udp is not None:
+            self._udp.accept_sender()
+
     @property
     def has_peer(self) -> bool:
-        """False while a UDP listener has heard nobody (it has no one to send to)."""
-        clients = getattr(self._conn, "clients", None)
-        return True if clients is None or self.url.scheme != "udpin" else bool(clients)
+        """False while a UDP listener has heard no valid frame (no one to send to)."""
+        return self._udp.has_peer if self._udp is not None else True
 
     def write(self, packet: bytes) -> None:
+        if self._udp is not None:
+            self._udp.write(packet)
+            return
         try:
             if self.url.scheme == "tcp":
                 self._conn.port.send(packet)
@@ -102,25 +115,13 @@ class Link:
             pass  # a link without a peer (yet), or gone: the next read says which
 
     def close(self) -> None:
+        if self._udp is not None:
+            self._udp.close()
+            return
         try:
             self._conn.close()
         except OSError:
             pass
-
-
-def _claim_udp_port(url: LinkUrl) -> None:
-    """Raise if another socket already listens on ``url``'s UDP address: pymavlink's
-    SO_REUSEADDR bind would share the port with it, and on Linux the last one bound gets
-    the datagrams, so one of the two would go silent without an error."""
-    host, _, port = url.target.rpartition(":")
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        probe.bind((host or "0.0.0.0", int(port)))
-    except OSError as exc:
-        raise OSError(f"{url}: cannot listen: {exc.strerror or exc} (is another companion "
-                      "or MAVLink tool on that port?)") from None
-    finally:
-        probe.close()
 
 
 def open_link(url: str, *, source_system: int, source_component: int,

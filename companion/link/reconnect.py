@@ -112,6 +112,10 @@ class ReconnectingLink:
             self.backoff.reset()
         return data
 
+    def accept_sender(self) -> None:
+        if self.link is not None:
+            self.link.accept_sender()
+
     def write(self, packet: bytes) -> None:
         if self.link is not None:
             self.link.write(packet)

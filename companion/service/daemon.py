@@ -455,7 +455,10 @@ class Daemon:
             self._rx_ns = time.perf_counter_ns()
             rx_us = time.monotonic_ns() // 1000
             engine = self.engine
-            for frame in feed(data):
+            frames = feed(data)
+            if frames:  # a MAVLink peer, and not a stray or forged datagram: answer it
+                link.accept_sender()
+            for frame in frames:
                 try:
                     engine.handle(frame, rx_us)
                 except Exception:  # the core must not raise on data; if it does, survive

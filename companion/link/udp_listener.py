@@ -1,0 +1,141 @@
+"""The ``udpin`` transport: a UDP socket that answers the peers it has heard MAVLink from.
+
+pymavlink's listener adds every source address of every datagram to the set it
+sends to, and never bounds that set: one stray datagram (a port scan, a byte of
+garbage, a datagram with a forged source address) makes it stream our 20 Hz
+output to that address, and a stream of forged sources makes every write a loop of
+thousands of ``sendto`` that stalls the main loop past its watchdog. Here the
+sender of a datagram becomes a peer only when the caller found a valid MAVLink
+frame in it (``accept_sender``: CRC checked, and signed when the config requires),
+at most ``MAX_PEERS`` of them (the longest silent makes room for a new one).
+A peer silent for ``peer_timeout_s`` no longer gets our output, except the one
+heard last, which always does (so a lone autopilot that pauses keeps its link),
+and is forgotten; it is a peer again with its next valid frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+
+log = logging.getLogger("companion")
+
+MAX_PEERS = 16  # an autopilot, a router, ground stations: far fewer in practice
+RECV_BYTES = 65535
+RCVBUF_BYTES = 1 << 21  # ~10 s of our inputs: a main-loop pause loses nothing
+LOGGED_PEERS = 10  # new peers logged one by one; after that every 100th
+
+
+class UdpListener:
+    """A bound, non-blocking UDP socket; ``read()`` one datagram (b"" when none waits),
+    ``accept_sender()`` after finding a valid frame in it, ``write(packet)`` to the
+    peers. Raises OSError when the address cannot be bound (taken, not ours)."""
+
+    def __init__(self, host: str, port: int, *, peer_timeout_s: float = 0.0,
+                 max_peers: int = MAX_PEERS) -> None:
+        self.address = f"{host}:{port}"
+        self.peer_timeout_s = float(peer_timeout_s)
+        self.max_peers = int(max_peers)
+        self._peers: dict[tuple, float] = {}  # address -> monotonic time last accepted
+        self._sender: tuple | None = None  # of the datagram read last
+        self._newest: tuple | None = None  # the peer heard last (the end of _peers)
+        self.peers_added = 0
+        self.peers_evicted = 0
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            # no SO_REUSEADDR: a second program on the port is refused here, instead
+            # of sharing the port and taking the datagrams (the last one bound gets them)
+            sock.bind((host, port))
+            sock.setblocking(False)
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+            except OSError:
+                pass
+        except OSError:
+            sock.close()
+            raise
+        self._sock = sock
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    @property
+    def peers(self) -> list[tuple]:
+        """The addresses our output goes to now (oldest heard first)."""
+        return list(self._current_peers(time.monotonic()))
+
+    def read(self) -> bytes:
+        try:
+            data, self._sender = self._sock.recvfrom(RECV_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except ConnectionRefusedError:  # an ICMP error for an earlier send: not a failure
+            return b""
+        return data
+
+    def accept_sender(self) -> None:
+        """Make the sender of the datagram read last a peer, or refresh it as heard now."""
+        addr = self._sender
+        if addr is None:
+            return
+        peers = self._peers
+        now = time.monotonic()
+        if addr == self._newest:  # the usual case: the autopilot again
+            peers[addr] = now
+            return
+        if addr not in peers:
+            self._expire(now)
+            if len(peers) >= self.max_peers:
+                oldest = next(iter(peers))
+                del peers[oldest]
+                self.peers_evicted += 1
+                if self.peers_evicted <= LOGGED_PEERS or self.peers_evicted % 100 == 0:
+                    log.warning("udpin %s: %d peers already, forgetting %s (silent longest) "
+                                "for %s (%d forgotten so far)", self.address, self.max_peers,
+                                _fmt(oldest), _fmt(addr), self.peers_evicted)
+            self.peers_added += 1
+            if self.peers_added <= LOGGED_PEERS or self.peers_added % 100 == 0:
+                log.info("udpin %s: sending to %s (new peer #%d)", self.address, _fmt(addr),
+                         self.peers_added)
+        else:
+            del peers[addr]  # re-inserted below: the dict stays ordered by time heard
+        peers[addr] = now
+        self._newest = addr
+
+    @property
+    def has_peer(self) -> bool:
+        return bool(self._peers)
+
+    def write(self, packet: bytes) -> None:
+        send = self._sock.sendto
+        for addr in self._current_peers(time.monotonic()):
+            try:
+                send(packet, addr)
+            except OSError:
+                pass  # a full buffer or an unreachable peer: this packet is lost for it
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def _current_peers(self, now: float):
+        if self.peer_timeout_s > 0.0 and self._peers:
+            self._expire(now)
+        return self._peers
+
+    def _expire(self, now: float) -> None:
+        """Forget the peers silent past the timeout, but for the one heard last (the
+        dict is ordered by time heard: the oldest first, the one heard last at the end)."""
+        timeout = self.peer_timeout_s
+        if timeout <= 0.0:
+            return
+        peers = self._peers
+        while len(peers) > 1:
+            oldest = next(iter(peers))
+            if now - peers[oldest] <= timeout:
+                return
+            del peers[oldest]
+
+
+def _fmt(addr: tuple) -> str:
+    return f"{addr[0]}:{addr[1]}"
