@@ -342,6 +342,11 @@ class Pipeline:
         return self._next_tick_us
 
     @property
+    def output_period_us(self) -> int:
+        """The output ticks' spacing on the IMU clock, µs."""
+        return self._period_us
+
+    @property
     def unfinished(self) -> bool:
         """True when the last Prediction waits for ``finish`` (``send_first``)."""
         return self._rest is not None

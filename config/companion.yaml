@@ -246,6 +246,15 @@ output:
   # the caches: on a shared machine it otherwise runs several times slower than warm.
   # It costs about 1 % of a core at 20 Hz. 0 = off. [0, 20] ms. Default 1.5.
   rehearsal_lead_ms: 1.5
+  # Live, udpin only: after each output the input datagrams wait in the socket (the
+  # kernel stamps their arrival) until this long before the HIGHRES_IMU sample that
+  # makes the next output is due; they are read together then, and as they come after
+  # that. A third less CPU than a wake-up for each, at the same latency (a shorter lead
+  # saves more CPU but slows the output step). The lead grows by itself when that sample
+  # comes earlier than expected; batching is off while the lead is half the output
+  # period or more, and never less than rehearsal_lead_ms + 0.5. 0 = read every
+  # datagram as it comes. [0, 20] ms. Default 10.
+  read_batch_lead_ms: 10.0
 
 logging:
   # Log level on stderr (the journal under systemd): "debug", "info", "warning",

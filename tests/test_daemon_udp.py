@@ -119,10 +119,12 @@ def test_live_udp_outputs_match_truth_and_replay_with_sd_notify(tmp_path: Path) 
     assert d.datagrams[-1][1] == b"STOPPING=1"
 
 
-def test_in_real_time_the_output_step_is_rehearsed_and_live_still_equals_replay(
+def test_in_real_time_the_output_is_rehearsed_inputs_read_in_batches_live_equals_replay(
         tmp_path: Path) -> None:
     """At the stream's own pace the daemon rehearses (output.rehearsal_lead_ms, on by
-    default) before nearly every output; what it sends and logs is what replay gives."""
+    default) before nearly every output, and reads the inputs in batches
+    (output.read_batch_lead_ms) instead of waking for each; what it sends and logs is
+    what replay gives."""
     log = tmp_path / "turn.tlog"
     write_turn_tlog(log, duration_s=3.0, seed=22)
     port = free_port()
@@ -136,6 +138,10 @@ def test_in_real_time_the_output_step_is_rehearsed_and_live_still_equals_replay(
     (stopping,) = [x for x in d.stderr if "stopping:" in x]
     n = int(re.search(r"(\d+) rehearsals", stopping)[1])
     assert 20 <= n <= 62, stopping  # at most one per output (3 s at 20 Hz)
+    assert any("reading the inputs in batches, 10.0 ms before" in x for x in d.stderr)
+    reads = int(re.search(r"(\d+) reads", stopping)[1])
+    datagrams = len(read_tlog_messages(log))
+    assert 60 <= reads <= datagrams // 2, (reads, datagrams)
     rep = tmp_path / "replay.jsonl"
     proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", str(log),
                            "--config", str(F16), "--predictions", str(rep)],

@@ -317,41 +317,6 @@ def test_a_udp_listener_stops_sending_to_a_peer_silent_past_its_timeout() -> Non
             p.close()
 
 
-def test_a_udp_listener_answers_at_most_max_peers_the_longest_silent_making_room(
-        caplog) -> None:
-    """A flood of senders (forged source addresses, a scan) cannot grow the set our output
-    goes to, nor the time a write takes: the newest ``max_peers`` get it, logged."""
-    from companion.link.udp_listener import UdpListener
-
-    port = free_port()
-    link = UdpListener("127.0.0.1", port, max_peers=3)
-    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(5)]
-    try:
-        for p in peers:
-            p.bind(("127.0.0.1", 0))
-            p.settimeout(0.2)
-            p.sendto(b"frame", ("127.0.0.1", port))
-            deadline = time.monotonic() + 2.0
-            while not link.read() and time.monotonic() < deadline:
-                time.sleep(0.01)
-            link.accept_sender()
-        assert link.peers == [p.getsockname() for p in peers[2:]]
-        assert (link.peers_added, link.peers_evicted) == (5, 2)
-        link.write(b"out")
-        got = []
-        for p in peers:
-            try:
-                got.append(p.recv(64) == b"out")
-            except TimeoutError:
-                got.append(False)
-        assert got == [False, False, True, True, True]
-        assert sum("forgetting" in r.getMessage() for r in caplog.records) == 2
-    finally:
-        link.close()
-        for p in peers:
-            p.close()
-
-
 def test_a_daemon_on_udpin_answers_a_mavlink_peer_and_not_a_sender_of_garbage(
         tmp_path: Path) -> None:
     """A stray datagram (a byte of garbage, a port scan) to our port does not make its

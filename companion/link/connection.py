@@ -91,6 +91,12 @@ class Link:
         return data if isinstance(data, bytes) else bytes(data, "latin-1") \
             if isinstance(data, str) else bytes(data)
 
+    @property
+    def rx_ns(self) -> int | None:
+        """When what was read last arrived (monotonic ns) if the link knows it (udpin:
+        the kernel's stamp), else None (the caller's clock at the read is the best)."""
+        return self._udp.rx_ns if self._udp is not None and self._udp.stamps_arrivals else None
+
     def accept_sender(self) -> None:
         """The datagram read last held a valid MAVLink frame: its sender may have our
         output (udpin; nothing to do for the other links, which have one peer)."""

@@ -112,6 +112,10 @@ class ReconnectingLink:
             self.backoff.reset()
         return data
 
+    @property
+    def rx_ns(self) -> int | None:
+        return self.link.rx_ns if self.link is not None else None
+
     def accept_sender(self) -> None:
         if self.link is not None:
             self.link.accept_sender()

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import logging
 import socket
+import struct
+import sys
 import time
 
 log = logging.getLogger("companion")
@@ -25,6 +27,12 @@ MAX_PEERS = 16  # an autopilot, a router, ground stations: far fewer in practice
 RECV_BYTES = 65535
 RCVBUF_BYTES = 1 << 21  # ~10 s of our inputs: a main-loop pause loses nothing
 LOGGED_PEERS = 10  # new peers logged one by one; after that every 100th
+# Linux: the kernel stamps each datagram as it is queued (CLOCK_REALTIME, a timespec in
+# an SCM_TIMESTAMPNS control message); the socket module has no name for it
+SO_TIMESTAMPNS = 35 if sys.platform.startswith("linux") else None
+_TIMESPEC = struct.Struct("qq")
+_CMSG_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
+MAX_QUEUED_NS = 1_000_000_000  # an arrival stamp older than this is not trusted
 
 
 class UdpListener:
@@ -40,6 +48,8 @@ class UdpListener:
         self._peers: dict[tuple, float] = {}  # address -> monotonic time last accepted
         self._sender: tuple | None = None  # of the datagram read last
         self._newest: tuple | None = None  # the peer heard last (the end of _peers)
+        self.rx_ns: int | None = None  # when the datagram read last arrived (monotonic)
+        self.stamps_arrivals = False  # rx_ns is the kernel's arrival stamp
         self.peers_added = 0
         self.peers_evicted = 0
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -52,6 +62,12 @@ class UdpListener:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
             except OSError:
                 pass
+            if SO_TIMESTAMPNS is not None:
+                try:
+                    sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                    self.stamps_arrivals = True
+                except OSError:
+                    pass
         except OSError:
             sock.close()
             raise
@@ -66,12 +82,22 @@ class UdpListener:
         return list(self._current_peers(time.monotonic()))
 
     def read(self) -> bytes:
+        """One datagram, b"" when none waits; ``rx_ns`` says when it arrived: the kernel's
+        stamp on the monotonic clock, so a datagram that waited in the socket (the loop
+        busy, or reading in batches) keeps its true arrival time."""
         try:
-            data, self._sender = self._sock.recvfrom(RECV_BYTES)
+            data, anc, _, self._sender = self._sock.recvmsg(RECV_BYTES, _CMSG_SPACE)
         except (BlockingIOError, InterruptedError):
             return b""
         except ConnectionRefusedError:  # an ICMP error for an earlier send: not a failure
             return b""
+        now_ns = time.monotonic_ns()
+        if anc:
+            sec, nsec = _TIMESPEC.unpack_from(anc[0][2])
+            age_ns = time.time_ns() - (sec * 1_000_000_000 + nsec)  # both on the wall clock
+            if 0 <= age_ns < MAX_QUEUED_NS:  # else the wall clock was stepped meanwhile
+                now_ns -= age_ns
+        self.rx_ns = now_ns
         return data
 
     def accept_sender(self) -> None:

@@ -163,6 +163,7 @@ SCHEMA: dict[str, dict[str, Field] | Field] = {
         "log_cones": Field("bool"),
         "flush_interval_s": _f(0, 60, "s"),
         "rehearsal_lead_ms": _f(0, 20, "ms"),
+        "read_batch_lead_ms": _f(0, 20, "ms"),
     },
     "logging": {
         "level": Field("choice", choices=("debug", "info", "warning", "error")),

@@ -118,8 +118,10 @@ class Daemon:
         self._reload = False
         self._errors = 0
         self._rx_ns = 0  # when the datagram being handled was read
-        self._configure_rehearsal(config)
+        self._configure_pacing(config)
         self.rehearsals = 0
+        self.link_reads = 0  # passes that read the link: with batching, ~2 per output
+        self._stamped = False  # the link stamps arrivals (udpin): batching can work
         self._latency_ns: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
         self._gc_runs = 0
         self._collected_at = 0  # engine.predictions at the last collection
@@ -133,12 +135,12 @@ class Daemon:
     def _send_now(self, pkt: bytes) -> None:
         self.link.write(pkt)
         if is_trajectory(pkt):
-            self._latency_ns.append(time.perf_counter_ns() - self._rx_ns)
+            self._latency_ns.append(time.monotonic_ns() - self._rx_ns)
 
     def latency_ms(self) -> tuple[float, float] | None:
         """(p50, p99) of the recent receive -> trajectory sent latencies, ms: the time
-        from reading the HIGHRES_IMU datagram of an output tick to sending its
-        trajectory."""
+        from the arrival of the HIGHRES_IMU datagram of an output tick (the kernel's
+        stamp on udpin, else when it was read) to sending its trajectory."""
         if not self._latency_ns:
             return None
         xs = sorted(self._latency_ns)
@@ -224,7 +226,7 @@ class Daemon:
         setup_logging(new["logging"]["level"])
         self.engine = engine
         self.config = new
-        self._configure_rehearsal(new)
+        self._configure_pacing(new)
         log.info("reload: config %s applied (pipeline restarted, its counters from 0)",
                  path or "<defaults>")
         self.notifier.ready(self.status_text())
@@ -260,6 +262,11 @@ class Daemon:
             text += f"; latency p50 {lat[0]:.2f} ms, p99 {lat[1]:.2f} ms"
         if self.rehearsals:
             text += f", {self.rehearsals} rehearsals"
+        b = self._batches
+        if b is not None and self._stamped:
+            text += (f"; inputs read in batches {b.lead_us * 1e-3:.1f} ms ahead"
+                     if b.active else "; read batches off (output samples irregular)")
+            text += f", {self.link_reads} reads, {b.early_ticks} output samples waited"
         pl = self.predlog
         if pl is not None and getattr(pl, "error", None):
             text += f"; prediction log FAILING ({pl.error}), {pl.lines_dropped} lines dropped"
@@ -293,13 +300,17 @@ class Daemon:
             now = time.monotonic()
             rehearse_at = self._rehearsal_due_s()
             timeout = min(next_hb, next_wd, next_notify, next_log, rehearse_at) - now
-            timeout = 0.0 if timeout < 0 else min(timeout, MAX_SELECT_S)
             link_fd = link.fileno()  # None while the link is down: sleep, do not spin
+            listen_at = self._listen_from_s()
+            holding = link_fd is not None and listen_at > now  # inputs queue meanwhile
+            if holding:
+                timeout = min(timeout, listen_at - now)
+            timeout = 0.0 if timeout < 0 else min(timeout, MAX_SELECT_S)
             if link_fd is None:
                 timeout = max(0.0, min(timeout, link.next_attempt_s - now))
             try:
-                readable, _, _ = select.select([wake] if link_fd is None else [link_fd, wake],
-                                               [], [], timeout)
+                readable, _, _ = select.select(
+                    [wake] if link_fd is None or holding else [link_fd, wake], [], [], timeout)
             except InterruptedError:
                 readable = []
             if wake in readable:
@@ -308,7 +319,8 @@ class Daemon:
                         pass
                 except BlockingIOError:
                     pass
-            if link_fd is not None and link_fd in readable:
+            if link_fd is not None and (link_fd in readable or (
+                    holding and time.monotonic() >= listen_at)):
                 self._read_link()
             elif link_fd is None and link.poll(time.monotonic()):
                 self.framer.reset()
@@ -347,10 +359,10 @@ class Daemon:
                 imu = c.imu_samples_used
                 out = c.predictions
                 dt = now - rate_t
-                if dt > 0:
+                if dt >= 1.0:  # the status and the log line can fall in one pass's time
                     self._imu_rate = (imu - rate_imu) / dt if imu >= rate_imu else 0.0
                     self._out_rate = (out - rate_out) / dt if out >= rate_out else 0.0
-                rate_t, rate_imu, rate_out = now, imu, out
+                    rate_t, rate_imu, rate_out = now, imu, out
                 text = self.status_text()
                 if now >= next_notify:
                     self.notifier.status(text)
@@ -363,13 +375,32 @@ class Daemon:
                     next_log = now + status_interval
         return self.shutdown()
 
-    def _configure_rehearsal(self, config: Config) -> None:
-        """Rehearsals as ``config`` says (at start and reload); the private pipeline is
-        made again by the first ``_rehearse``, for this config."""
-        self._rehearse_lead_us = float(config["output"]["rehearsal_lead_ms"]) * 1e3
+    def _configure_pacing(self, config: Config) -> None:
+        """Rehearsals and read batches as ``config`` says (at start and reload, after
+        the engine is made); the private pipeline is made again by the first
+        ``_rehearse``, for this config."""
+        out = config["output"]
+        self._rehearse_lead_us = float(out["rehearsal_lead_ms"]) * 1e3
         self._rehearsal = None
         self._rehearsed_for: int | None = None
         self._rehearsal_failed = False
+        self._batches = None
+        if out["read_batch_lead_ms"] > 0:
+            from companion.service.read_batches import ReadBatches
+
+            lead_us = max(float(out["read_batch_lead_ms"]) * 1e3,
+                          self._rehearse_lead_us + 500.0 if self._rehearse_lead_us else 0.0)
+            self._batches = ReadBatches(self.engine.pipeline.output_period_us, lead_us)
+
+    def _listen_from_s(self) -> float:
+        """Monotonic time from which to read the link (``companion.service.read_batches``);
+        -inf: read datagrams as they come (no batching, or not yet)."""
+        b = self._batches
+        if b is None or not self._stamped:
+            return -math.inf
+        e = self.engine
+        at_us = b.listen_from_us(e.last_imu_rx_us, e.last_imu_t_us, e.pipeline.next_output_us)
+        return -math.inf if at_us is None else at_us * 1e-6
 
     def _rehearsal_due_s(self) -> float:
         """Monotonic time at which to rehearse the next output step
@@ -448,13 +479,23 @@ class Daemon:
     def _read_link(self) -> None:
         link, framer = self.link, self.framer
         feed = framer.feed_datagram if self._datagrams else framer.feed
+        self.link_reads += 1
         for _ in range(256):  # bounded, so heartbeats and signals are served
             data = link.read(time.monotonic())  # a lost link goes down here, logged
             if not data:
                 return
-            self._rx_ns = time.perf_counter_ns()
-            rx_us = time.monotonic_ns() // 1000
+            rx_ns = link.rx_ns  # when it arrived, if the link knows
+            if rx_ns is None:
+                rx_ns = time.monotonic_ns()
+            elif not self._stamped:
+                self._stamped = True
+                if self._batches is not None:
+                    log.info("reading the inputs in batches, %.1f ms before each output is "
+                             "due", self._batches.lead_us * 1e-3)
+            self._rx_ns = rx_ns
+            rx_us = rx_ns // 1000
             engine = self.engine
+            outputs = engine.predictions
             frames = feed(data)
             if frames:  # a MAVLink peer, and not a stray or forged datagram: answer it
                 link.accept_sender()
@@ -470,6 +511,8 @@ class Daemon:
             if engine.out:
                 for pkt in engine.drain():
                     link.write(pkt)
+            if engine.predictions != outputs and self._batches is not None:
+                self._batches.tick_arrived(rx_us, engine.pipeline.next_output_us)
             engine.write_log()
 
     def shutdown(self) -> int:

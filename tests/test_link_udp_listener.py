@@ -1,0 +1,93 @@
+"""The udpin transport (companion.link.udp_listener) on real sockets: output only to
+senders the caller vouched for, at most ``max_peers``; arrival times from the kernel."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+from robust_helpers import free_port
+
+from companion.link.udp_listener import UdpListener
+
+
+def _read(link: UdpListener, timeout_s: float = 2.0) -> bytes:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        data = link.read()
+        if data:
+            return data
+        time.sleep(0.005)
+    raise AssertionError("nothing arrived")
+
+
+def test_a_datagram_that_waited_in_the_socket_keeps_its_arrival_time() -> None:
+    link = UdpListener("127.0.0.1", free_port())
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert link.stamps_arrivals
+        sent_ns = time.monotonic_ns()
+        tx.sendto(b"frame", ("127.0.0.1", int(link.address.rsplit(":", 1)[1])))
+        time.sleep(0.2)  # the loop busy, or reading in batches
+        read_ns = time.monotonic_ns()
+        assert _read(link) == b"frame"
+        assert sent_ns <= link.rx_ns < read_ns - 150_000_000  # not when it was read
+    finally:
+        link.close()
+        tx.close()
+
+
+def test_nothing_is_sent_before_a_sender_is_accepted() -> None:
+    port = free_port()
+    link = UdpListener("127.0.0.1", port)
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.settimeout(0.2)
+    try:
+        peer.sendto(b"garbage", ("127.0.0.1", port))
+        assert _read(link) == b"garbage"
+        assert not link.has_peer
+        link.write(b"out")
+        try:
+            got = peer.recv(64)
+        except TimeoutError:
+            got = b""
+        assert got == b""
+        link.accept_sender()
+        link.write(b"out")
+        assert peer.recv(64) == b"out"
+    finally:
+        link.close()
+        peer.close()
+
+
+def test_a_udp_listener_answers_at_most_max_peers_the_longest_silent_making_room(
+        caplog) -> None:
+    """A flood of senders (forged source addresses, a scan) cannot grow the set our output
+    goes to, nor the time a write takes: the newest ``max_peers`` get it, logged."""
+    port = free_port()
+    link = UdpListener("127.0.0.1", port, max_peers=3)
+    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(5)]
+    try:
+        for p in peers:
+            p.bind(("127.0.0.1", 0))
+            p.settimeout(0.2)
+            p.sendto(b"frame", ("127.0.0.1", port))
+            deadline = time.monotonic() + 2.0
+            while not link.read() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            link.accept_sender()
+        assert link.peers == [p.getsockname() for p in peers[2:]]
+        assert (link.peers_added, link.peers_evicted) == (5, 2)
+        link.write(b"out")
+        got = []
+        for p in peers:
+            try:
+                got.append(p.recv(64) == b"out")
+            except TimeoutError:
+                got.append(False)
+        assert got == [False, False, True, True, True]
+        assert sum("forgetting" in r.getMessage() for r in caplog.records) == 2
+    finally:
+        link.close()
+        for p in peers:
+            p.close()
