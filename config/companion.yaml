@@ -249,7 +249,7 @@ output:
   # Live, udpin only: after each output the input datagrams wait in the socket (the
   # kernel stamps their arrival) until this long before the HIGHRES_IMU sample that
   # makes the next output is due; they are read together then, and as they come after
-  # that. A third less CPU than a wake-up for each, at the same latency (a shorter lead
+  # that. A quarter less CPU than a wake-up for each, at the same latency (a shorter lead
   # saves more CPU but slows the output step). The lead grows by itself when that sample
   # comes earlier than expected; batching is off while the lead is half the output
   # period or more, and never less than rehearsal_lead_ms + 0.5. 0 = read every

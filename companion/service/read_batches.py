@@ -6,8 +6,9 @@ meanwhile. Only the HIGHRES_IMU sample of an output tick has to be handled the m
 it arrives. So after an output the inputs wait in the socket (the kernel stamps their
 arrival, which is what the pipeline is given), are read together ``lead`` before the
 next tick's sample is due, and from then on as they come. Measured on a shared 2-vCPU
-VM (bench/README.md): a third less CPU, the same latency; the lead matters, for a
-process idle right up to the tick's sample wakes slower (at 3 ms the p99 grew by half).
+VM (bench/README.md): a quarter to a third less CPU, the same latency; the lead
+matters, for a process idle right up to the tick's sample wakes slower (at 3 ms the p99
+grew by a third or more).
 
 The tick's sample is expected ``period`` after the previous tick's (the IMU clock taken
 to run at the receive clock's rate). One that comes before the link is read again
