@@ -10,7 +10,9 @@ frame in it (``accept_sender``: CRC checked, and signed when the config requires
 at most ``MAX_PEERS`` of them (the longest silent makes room for a new one).
 A peer silent for ``peer_timeout_s`` no longer gets our output, except the one
 heard last, which always does (so a lone autopilot that pauses keeps its link),
-and is forgotten; it is a peer again with its next valid frame.
+and is forgotten; it is a peer again with its next valid frame. Each datagram's
+arrival time is the kernel's stamp (``rx_ns``, monotonic), so one that waited in the
+socket keeps it (``companion.service.read_batches`` lets them wait).
 """
 
 from __future__ import annotations

@@ -117,7 +117,7 @@ class Daemon:
         self._stop = False
         self._reload = False
         self._errors = 0
-        self._rx_ns = 0  # when the datagram being handled was read
+        self._rx_ns = 0  # when the datagram being handled arrived (monotonic ns)
         self._configure_pacing(config)
         self.rehearsals = 0
         self.link_reads = 0  # passes that read the link: with batching, ~2 per output
