@@ -115,6 +115,9 @@ class _TimedPipeline:
     def reset(self):
         return self._p.reset()
 
+    def shift_state_times(self, delta_us):
+        return self._p.shift_state_times(delta_us)
+
     def push_origin(self, *origin):
         return self._p.push_origin(*origin)
 

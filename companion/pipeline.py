@@ -166,6 +166,12 @@ class _Ring:
         self.newest_us = time_us
         return True
 
+    def shift(self, delta_us: int) -> None:
+        """Move every sample's time by ``delta_us`` (their clock's map moved)."""
+        if self.count:
+            self.times = [t + delta_us for t in self.times]
+            self.newest_us += delta_us
+
     def bracket(self, t_us: int) -> tuple[int, int, float]:
         """Indices (i0, i1) and fraction f with value(t) = v[i0] + f (v[i1] - v[i0]).
 
@@ -378,6 +384,14 @@ class Pipeline:
         except ValueError:
             return False
         return True
+
+    def shift_state_times(self, delta_us: int) -> None:
+        """Move the buffered attitude and position samples by ``delta_us`` on the IMU
+        clock: the map from their clock (``time_boot_ms``) to the IMU's moved, and the
+        samples mapped before must stay consistent with those mapped after (a 1 ms step
+        between two position samples 20 ms apart reads as a 5 % change of speed)."""
+        self._att.shift(delta_us)
+        self._pos.shift(delta_us)
 
     def reset(self) -> None:
         """Forget everything (time jump, reboot, long gap): smoother, buffers, ticks."""

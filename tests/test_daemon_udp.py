@@ -150,6 +150,34 @@ def test_in_real_time_the_output_is_rehearsed_inputs_read_in_batches_live_equals
     assert live.read_text().splitlines() == rep.read_text().splitlines()
 
 
+def test_inputs_that_waited_in_the_socket_keep_their_arrival_times(tmp_path: Path) -> None:
+    """With UNIX-time HIGHRES_IMU stamps, ATTITUDE and LOCAL_POSITION_NED are put on the
+    IMU clock from their arrival times (the smallest delay of each stream). Read in
+    batches, they sit in the socket for up to 40 ms; the kernel's arrival stamps keep
+    the map right, so live predicts what replay (from the tlog's send stamps) does."""
+    log = tmp_path / "unix.tlog"
+    write_turn_tlog(log, duration_s=4.0, seed=23, unix_imu=True)
+    port = free_port()
+    live = tmp_path / "live.jsonl"
+    d = Daemon(tmp_path, F16, port, live)
+    d.wait_for(lambda: d.notified(b"READY=1"))
+    _send(log, port, speed=1.0)
+    d.stop()
+    assert d.proc.returncode == 0, "\n".join(d.stderr)
+    assert any("reading the inputs in batches" in x for x in d.stderr)
+    rep = tmp_path / "replay.jsonl"
+    proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", str(log),
+                           "--config", str(F16), "--predictions", str(rep)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    a = {r["t0_us"]: r for r in map(json.loads, live.read_text().splitlines())}
+    b = {r["t0_us"]: r for r in map(json.loads, rep.read_text().splitlines())}
+    ok = [t for t in b if b[t]["status"] == "ok"]
+    assert len(ok) > 60 and all(a[t]["status"] == "ok" for t in ok)
+    diff_m = max(np.abs(np.subtract(a[t]["pred_ned_m"], b[t]["pred_ned_m"])).max() for t in ok)
+    assert diff_m < 0.05, diff_m  # without the stamps 0.15 m; with them a few mm
+
+
 def _write_config(path: Path, rate_hz: float, extra: str = "") -> None:
     path.write_text(F16.read_text().replace("output_rate_hz: 20.0", f"output_rate_hz: {rate_hz}")
                     + extra)

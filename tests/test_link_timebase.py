@@ -124,6 +124,36 @@ def test_boot_ms_is_mapped_onto_unix_imu_stamps_by_the_least_delay() -> None:
     assert abs(m.to_imu_us(70_000) - (boot_at_unix_us + 70_000_000)) < 200
 
 
+def test_a_late_datagram_does_not_move_the_map() -> None:
+    """A sender or a queue that holds one datagram back (here 30 ms, once per stream)
+    lengthens that datagram's delay only: the map rests on the smallest delays."""
+    boot_at_unix_us = 1_767_225_600_000_000
+    m = BootClockMap(window_s=10.0)
+    for k in range(1000):
+        t_true = 60_000_000 + 5000 * k
+        late = 30_000 if k == 500 else 0
+        m.observe_imu(boot_at_unix_us + t_true, unix=True, rx_us=t_true + 3000 + late)
+        if k % 4 == 0:
+            m.observe_boot(t_true // 1000, rx_us=t_true + 3000 + (30_000 if k == 700 else 0))
+    assert m.to_imu_us(64_000) == boot_at_unix_us + 64_000_000
+    assert m.take_moved_us() == 0  # nor did it move on the way
+
+
+def test_the_map_moves_when_a_stream_gets_faster_and_says_how_far() -> None:
+    boot_at_unix_us = 1_767_225_600_000_000
+    m = BootClockMap(window_s=10.0)
+    for k in range(800):
+        t_true = 60_000_000 + 5000 * k
+        m.observe_imu(boot_at_unix_us + t_true, unix=True, rx_us=t_true + 3000)
+        if k % 4 == 0:
+            m.observe_boot(t_true // 1000, rx_us=t_true + (1000 if k >= 400 else 3000))
+    # the attitude stream's delay fell by 2 ms: the map follows (now off by that much,
+    # the two streams' least delays no longer equal) and reports the move once
+    assert m.to_imu_us(63_000) == boot_at_unix_us + 63_000_000 - 2000
+    assert m.take_moved_us() == -2000
+    assert m.take_moved_us() == 0
+
+
 def test_observe_boot_to_imu_us_is_observe_then_map() -> None:
     rng = np.random.default_rng(4)
     for imu_base_us in (0, 1_767_225_600_000_000):  # boot-time and UNIX IMU stamps

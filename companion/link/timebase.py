@@ -18,6 +18,7 @@ offset is estimated from receive times (minimum transport delay over a window).
 from __future__ import annotations
 
 import enum
+import math
 
 UNIX_THRESHOLD_US = 1_000_000_000_000_000
 # The largest stamp taken as a time (2255-06-05 UNIX; float seconds still resolve 1 us):
@@ -153,8 +154,12 @@ class BootClockMap:
     """``time_boot_ms`` -> IMU time base (µs).
 
     Boot-time IMU stamps: the same clock, t = 1000 ms. UNIX IMU stamps: t = 1000 ms +
-    offset, offset = min(imu - rx) - min(boot - rx) over the last ``window_s`` (the
-    smallest transport delays of each stream), ``None`` until both streams were seen."""
+    offset, offset = max(imu - rx) - max(boot - rx) over the last ``window_s``: each
+    stream's stamp minus its receive time at its smallest transport delay, which a link
+    reaches often and a late datagram (a busy sender, a queue) never lowers; ``None``
+    until both streams were seen. The offset moves as smaller delays are seen and old
+    ones leave the window; ``moved_us`` adds up how far since the caller last took it
+    (``take_moved_us``), so that times mapped before can be moved with it."""
 
     def __init__(self, window_s: float = 10.0) -> None:
         self.window_us = int(window_s * 1e6)
@@ -162,18 +167,20 @@ class BootClockMap:
 
     def reset(self) -> None:
         self._unix = False
-        self._imu_min: list[float] = [float("inf"), float("inf")]
-        self._boot_min: list[float] = [float("inf"), float("inf")]
+        # per stream, over the previous and the current half window
+        self._imu_max: list[float] = [-math.inf, -math.inf]
+        self._boot_max: list[float] = [-math.inf, -math.inf]
         self._bucket_start: int | None = None
         self._offset_us: int | None = 0
+        self.moved_us = 0
 
     def _roll(self, rx_us: int) -> None:
         if self._bucket_start is None:
             self._bucket_start = rx_us
         elif rx_us - self._bucket_start >= self.window_us // 2:
             self._bucket_start = rx_us
-            self._imu_min = [self._imu_min[1], float("inf")]
-            self._boot_min = [self._boot_min[1], float("inf")]
+            self._imu_max = [self._imu_max[1], -math.inf]
+            self._boot_max = [self._boot_max[1], -math.inf]
 
     def observe_imu(self, imu_raw_us: int, unix: bool, rx_us: int) -> None:
         if unix != self._unix:
@@ -184,24 +191,32 @@ class BootClockMap:
             return
         self._roll(rx_us)
         d = imu_raw_us - rx_us
-        if d < self._imu_min[1]:
-            self._imu_min[1] = d
-        self._update()
+        if d > self._imu_max[1]:
+            self._imu_max[1] = d
+            self._update()
 
     def observe_boot(self, boot_ms: int, rx_us: int) -> None:
         if not self._unix:
             return
         self._roll(rx_us)
         d = boot_ms * 1000 - rx_us
-        if d < self._boot_min[1]:
-            self._boot_min[1] = d
-        self._update()
+        if d > self._boot_max[1]:
+            self._boot_max[1] = d
+            self._update()
 
     def _update(self) -> None:
-        imu = min(self._imu_min)
-        boot = min(self._boot_min)
-        if imu != float("inf") and boot != float("inf"):
-            self._offset_us = int(imu - boot)
+        imu = max(self._imu_max)
+        boot = max(self._boot_max)
+        if imu != -math.inf and boot != -math.inf:
+            offset = int(imu - boot)
+            if self._offset_us is not None:
+                self.moved_us += offset - self._offset_us
+            self._offset_us = offset
+
+    def take_moved_us(self) -> int:
+        """How far the offset moved since the last call (0 if it did not)."""
+        moved, self.moved_us = self.moved_us, 0
+        return moved
 
     def observe_boot_to_imu_us(self, boot_ms: int, rx_us: int) -> int | None:
         """``observe_boot`` then ``to_imu_us`` of the same message, in one call."""

@@ -189,6 +189,8 @@ class Engine:
         event, t_us = clock.update(time_usec)
         self._last_raw_imu_us = time_usec
         self.boot_map.observe_imu(time_usec, clock.unix, rx_us)
+        if self.boot_map.moved_us:
+            self._map_moved()
         self.last_imu_rx_us = rx_us
         if event is not _CLOCK_OK:
             if self._had_imu:
@@ -248,6 +250,8 @@ class Engine:
         yet, implausible (bad input), or not after that message's last time (a clock that
         went back by more than 1 s restarted: followed from then on)."""
         t_us = self.boot_map.observe_boot_to_imu_us(ms, rx_us)
+        if self.boot_map.moved_us:
+            self._map_moved()
         if t_us is None:
             self.decoder.counters[msg + ".no_time_base"] += 1
             return None
@@ -263,6 +267,16 @@ class Engine:
             return None
         self._last_ms[msg] = ms
         return t_us
+
+    def _map_moved(self) -> None:
+        """The boot-time -> IMU-time map moved (UNIX-time IMU stamps): the attitude and
+        position already buffered, and their last times, move with it."""
+        delta = self.boot_map.take_moved_us()
+        self.pipeline.shift_state_times(delta)
+        if self._last_att_us is not None:
+            self._last_att_us += delta
+        if self._last_pos_us is not None:
+            self._last_pos_us += delta
 
     def _time_plausible(self, t_us: int, rx_us: int) -> bool:
         """An attitude/position time within [-stale_after_s, +max_gap_s] of the IMU clock
