@@ -62,6 +62,29 @@ def _send(log: Path, port: int, speed: float, record: Path | None = None,
     return proc
 
 
+def _live(tmp: Path, log: Path) -> tuple[Daemon, Path]:
+    """``log`` sent at its own pace to a daemon that is then stopped; the daemon, and
+    its prediction log."""
+    port = free_port()
+    live = tmp / "live.jsonl"
+    d = Daemon(tmp, F16, port, live)
+    d.wait_for(lambda: d.notified(b"READY=1"))
+    _send(log, port, speed=1.0)
+    d.stop()
+    assert d.proc.returncode == 0, "\n".join(d.stderr)
+    return d, live
+
+
+def _replay(log: Path, tmp: Path) -> Path:
+    """The prediction log ``companion replay`` writes for ``log``."""
+    rep = tmp / "replay.jsonl"
+    proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", str(log),
+                           "--config", str(F16), "--predictions", str(rep)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return rep
+
+
 def test_live_udp_outputs_match_truth_and_replay_with_sd_notify(tmp_path: Path) -> None:
     log = tmp_path / "turn.tlog"
     truth = write_turn_tlog(log, duration_s=6.0, seed=21)
@@ -98,11 +121,7 @@ def test_live_udp_outputs_match_truth_and_replay_with_sd_notify(tmp_path: Path) 
         assert np.all(np.abs(np.linalg.norm(v[:3], axis=1) - 121.92) < 0.03 * 121.92)
 
     # Live and replay give the same predictions for the same log.
-    rep = tmp_path / "replay.jsonl"
-    proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", str(log),
-                           "--config", str(F16), "--predictions", str(rep)],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
+    rep = _replay(log, tmp_path)
     live_lines = live.read_text().splitlines()
     assert live_lines == rep.read_text().splitlines()
     assert [json.loads(x)["t0_us"] for x in live_lines] == [m.time_usec for m in wps]
@@ -127,13 +146,7 @@ def test_in_real_time_the_output_is_rehearsed_inputs_read_in_batches_live_equals
     what replay gives."""
     log = tmp_path / "turn.tlog"
     write_turn_tlog(log, duration_s=3.0, seed=22)
-    port = free_port()
-    live = tmp_path / "live.jsonl"
-    d = Daemon(tmp_path, F16, port, live)
-    d.wait_for(lambda: d.notified(b"READY=1"))
-    _send(log, port, speed=1.0)
-    d.stop()
-    assert d.proc.returncode == 0, "\n".join(d.stderr)
+    d, live = _live(tmp_path, log)
     assert any("rehearsing the output step 1.5 ms before" in x for x in d.stderr)
     (stopping,) = [x for x in d.stderr if "stopping:" in x]
     n = int(re.search(r"(\d+) rehearsals", stopping)[1])
@@ -142,11 +155,7 @@ def test_in_real_time_the_output_is_rehearsed_inputs_read_in_batches_live_equals
     reads = int(re.search(r"(\d+) reads", stopping)[1])
     datagrams = len(read_tlog_messages(log))
     assert 60 <= reads <= datagrams // 2, (reads, datagrams)
-    rep = tmp_path / "replay.jsonl"
-    proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", str(log),
-                           "--config", str(F16), "--predictions", str(rep)],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
+    rep = _replay(log, tmp_path)
     assert live.read_text().splitlines() == rep.read_text().splitlines()
 
 
@@ -157,19 +166,9 @@ def test_inputs_that_waited_in_the_socket_keep_their_arrival_times(tmp_path: Pat
     the map right, so live predicts what replay (from the tlog's send stamps) does."""
     log = tmp_path / "unix.tlog"
     write_turn_tlog(log, duration_s=4.0, seed=23, unix_imu=True)
-    port = free_port()
-    live = tmp_path / "live.jsonl"
-    d = Daemon(tmp_path, F16, port, live)
-    d.wait_for(lambda: d.notified(b"READY=1"))
-    _send(log, port, speed=1.0)
-    d.stop()
-    assert d.proc.returncode == 0, "\n".join(d.stderr)
+    d, live = _live(tmp_path, log)
     assert any("reading the inputs in batches" in x for x in d.stderr)
-    rep = tmp_path / "replay.jsonl"
-    proc = subprocess.run([sys.executable, "-m", "companion.service.cli", "replay", str(log),
-                           "--config", str(F16), "--predictions", str(rep)],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
+    rep = _replay(log, tmp_path)
     a = {r["t0_us"]: r for r in map(json.loads, live.read_text().splitlines())}
     b = {r["t0_us"]: r for r in map(json.loads, rep.read_text().splitlines())}
     ok = [t for t in b if b[t]["status"] == "ok"]
