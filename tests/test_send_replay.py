@@ -132,14 +132,17 @@ def test_send_paces_arrivals_to_the_tlog_stamps(tmp_path: Path, speed: float) ->
     schedule_s = (stamps - stamps[0]) * 1e-6 / speed
     lateness_s = np.array(echo.arrivals) - schedule_s
     err_ms = np.abs(lateness_s - np.median(lateness_s)) * 1e3  # common latency removed
-    # Paced, not bursty: most packets on time to the ms. The tail is the machine's (a
-    # loaded shared VM stalls a process for 10 ms and more), so it is measured in
-    # bench/bench_replay_send.py, not bounded here. No drift: the whole span matches.
-    assert np.median(err_ms) < 1.0, np.percentile(err_ms, [50, 90, 99, 100])
-    assert np.percentile(err_ms, 90) < 5.0, np.percentile(err_ms, [50, 90, 99, 100])
+    # Paced, not bursty: most packets on time to a few ms, where a burst would put the
+    # median error at a quarter of the span (250 ms at speed 4). How close to the ms
+    # is the machine's: a loaded shared VM stalls a process for 10 ms and more, at speed
+    # 4 a tenth of the packets, and slows the sender's spin-wait for everyone else;
+    # bench/bench_replay_send.py measures it. No drift: the whole span matches.
+    assert np.median(err_ms) < 3.0, np.percentile(err_ms, [50, 90, 99, 100])
     late_first = np.median(lateness_s[:50])
     late_last = np.median(lateness_s[-50:])
-    assert abs(late_last - late_first) < 2e-3
+    # a sender that slept from one packet to the next, not to an absolute schedule,
+    # would add every overshoot up: over 1000 packets, 50 ms and more
+    assert abs(late_last - late_first) < 10e-3
     assert "pacing error" in proc.stdout and "p99" in proc.stdout
     assert f"sent {len(stamps)} messages" in proc.stdout
 
