@@ -95,7 +95,7 @@ class Link:
     def rx_ns(self) -> int | None:
         """When what was read last arrived (monotonic ns) if the link knows it (udpin:
         the kernel's stamp), else None (the caller's clock at the read is the best)."""
-        return self._udp.rx_ns if self._udp is not None and self._udp.stamps_arrivals else None
+        return self._udp.rx_ns if self._udp is not None else None
 
     def accept_sender(self) -> None:
         """The datagram read last held a valid MAVLink frame: its sender may have our

@@ -51,7 +51,7 @@ class UdpListener:
         self._sender: tuple | None = None  # of the datagram read last
         self._newest: tuple | None = None  # the peer heard last (the end of _peers)
         self.rx_ns: int | None = None  # when the datagram read last arrived (monotonic)
-        self.stamps_arrivals = False  # rx_ns is the kernel's arrival stamp
+        self.stamps_arrivals = False  # the kernel was asked for arrival stamps
         self.peers_added = 0
         self.peers_evicted = 0
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -86,20 +86,21 @@ class UdpListener:
     def read(self) -> bytes:
         """One datagram, b"" when none waits; ``rx_ns`` says when it arrived: the kernel's
         stamp on the monotonic clock, so a datagram that waited in the socket (the loop
-        busy, or reading in batches) keeps its true arrival time."""
+        busy, or reading in batches) keeps its true arrival time; None when the kernel
+        gave no usable stamp (the read time is then the best there is)."""
         try:
             data, anc, _, self._sender = self._sock.recvmsg(RECV_BYTES, _CMSG_SPACE)
         except (BlockingIOError, InterruptedError):
             return b""
         except ConnectionRefusedError:  # an ICMP error for an earlier send: not a failure
             return b""
-        now_ns = time.monotonic_ns()
+        rx_ns = None
         if anc:
             sec, nsec = _TIMESPEC.unpack_from(anc[0][2])
             age_ns = time.time_ns() - (sec * 1_000_000_000 + nsec)  # both on the wall clock
             if 0 <= age_ns < MAX_QUEUED_NS:  # else the wall clock was stepped meanwhile
-                now_ns -= age_ns
-        self.rx_ns = now_ns
+                rx_ns = time.monotonic_ns() - age_ns
+        self.rx_ns = rx_ns
         return data
 
     def accept_sender(self) -> None:
@@ -147,8 +148,7 @@ class UdpListener:
         self._sock.close()
 
     def _current_peers(self, now: float):
-        if self.peer_timeout_s > 0.0 and self._peers:
-            self._expire(now)
+        self._expire(now)
         return self._peers
 
     def _expire(self, now: float) -> None:

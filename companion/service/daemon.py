@@ -28,6 +28,7 @@ from companion.link.encode import is_trajectory
 from companion.service.config import Config, ConfigError, load_config
 from companion.service.engine import Engine
 from companion.service.logsetup import setup_logging
+from companion.service.read_batches import ReadBatches, expected_arrival_us
 
 log = logging.getLogger("companion")
 
@@ -386,8 +387,6 @@ class Daemon:
         self._rehearsal_failed = False
         self._batches = None
         if out["read_batch_lead_ms"] > 0:
-            from companion.service.read_batches import ReadBatches
-
             lead_us = max(float(out["read_batch_lead_ms"]) * 1e3,
                           self._rehearse_lead_us + 500.0 if self._rehearse_lead_us else 0.0)
             self._batches = ReadBatches(self.engine.pipeline.output_period_us, lead_us)
@@ -405,9 +404,9 @@ class Daemon:
     def _rehearsal_due_s(self) -> float:
         """Monotonic time at which to rehearse the next output step
         (``companion.service.rehearsal``): ``output.rehearsal_lead_ms`` before the
-        HIGHRES_IMU sample of the next output tick is due, taking the IMU clock to run
-        at the receive clock's rate from the newest sample; inf when there is nothing
-        to rehearse (off, no stream yet, or done for this tick)."""
+        HIGHRES_IMU sample of the next output tick is due (``expected_arrival_us`` from
+        the newest sample); inf when there is nothing to rehearse (off, no stream yet,
+        or done for this tick)."""
         e = self.engine
         if self._rehearse_lead_us <= 0.0 or self._rehearsal_failed \
                 or e.last_imu_rx_us is None or e.last_imu_t_us is None:
@@ -415,7 +414,8 @@ class Daemon:
         nxt = getattr(e.pipeline, "next_output_us", None)
         if nxt is None or nxt == self._rehearsed_for:
             return math.inf
-        return (e.last_imu_rx_us + (nxt - e.last_imu_t_us) - self._rehearse_lead_us) * 1e-6
+        return (expected_arrival_us(e.last_imu_rx_us, e.last_imu_t_us, nxt)
+                - self._rehearse_lead_us) * 1e-6
 
     def _rehearse(self) -> None:
         """One rehearsal; the first makes the private pipeline (a fraction of a second,

@@ -26,6 +26,13 @@ WINDOW = 64  # output ticks the lead looks back over (3 s at 20 Hz)
 MARGIN_US = 500
 
 
+def expected_arrival_us(last_imu_rx_us: int, last_imu_t_us: int, next_output_us: int) -> int:
+    """When the IMU sample of the tick at IMU time ``next_output_us`` should arrive, on
+    the receive clock: from the newest sample's arrival and time, the IMU clock taken to
+    run at the receive clock's rate (also the rehearsal's timing)."""
+    return last_imu_rx_us + (next_output_us - last_imu_t_us)
+
+
 class ReadBatches:
     """``listen_from_us(...)``: from when to read the link (None: read as it comes);
     ``tick_arrived(...)``: an output tick's IMU sample arrived."""
@@ -53,7 +60,8 @@ class ReadBatches:
             return None
         expected = self._expected
         if expected is None or expected[0] != next_output_us:
-            expected = (next_output_us, last_imu_rx_us + (next_output_us - last_imu_t_us))
+            expected = (next_output_us,
+                        expected_arrival_us(last_imu_rx_us, last_imu_t_us, next_output_us))
             self._expected = expected
         if not self.active:
             return None

@@ -109,7 +109,7 @@ def _format_q(q: float) -> str:
 
 
 _UNEDITABLE = ("cannot set accel_q and gyro_q in this layout (a block 'smoother:' at the start "
-          "of a line is needed); the file is unchanged")
+               "of a line is needed); the file is unchanged")
 
 
 def _top_level_keys(text: str) -> set:
