@@ -119,6 +119,29 @@ smoother:
     ]
 
 
+def test_checks_between_keys_are_reported_with_the_errors_of_single_keys() -> None:
+    errors = _errors("""
+schema_version: 1
+vehicle: {system_id: 0}
+prediction: {horizons_s: [3, 2]}
+link: {url: flight.tlog}
+terrain: {source: srtm}
+""")
+    assert [e.split(":")[1].strip() for e in errors] == [
+        "vehicle.system_id", "prediction.horizons_s", "terrain.srtm_dir", "link.url"]
+
+
+def test_a_check_between_keys_is_left_out_when_one_of_its_keys_is_bad() -> None:
+    # the bad jerk_series_mps3 leaves its default (6.1) in place, below jerk_helix_mps3 = 7:
+    # "must be below 6.1" would be about a value the file does not hold
+    errors = _errors("schema_version: 1\nprediction: {jerk_helix_mps3: 7, "
+                     "jerk_series_mps3: fast}\n")
+    assert errors == ["<config>: prediction.jerk_series_mps3: must be a number, "
+                      "got 'fast' (str)"]
+    errors = _errors("schema_version: 1\nterrain: {source: srtm, srtm_dir: 7}\n")
+    assert len(errors) == 1 and errors[0].startswith("<config>: terrain.srtm_dir: must be")
+
+
 @pytest.mark.parametrize(("text", "expected"), [
     ("vehicle: {system_id: 0}", "vehicle.system_id: must be within [1, 255], got 0"),
     ("vehicle: {system_id: 1.5}", "vehicle.system_id: must be an integer [1, 255], got 1.5"),
@@ -134,6 +157,8 @@ smoother:
     ("alerts: {caution_text: '" + "x" * 51 + "'}", "alerts.caution_text: must be at most 50"),
     ("gpws: {warning_lookahead_steady_s: 40}",
      "gpws.warning_lookahead_steady_s: must not exceed gpws.caution_lookahead_steady_s"),
+    ("imu: {rate_hz: 20}\nprediction: {output_rate_hz: 25}",
+     "prediction.output_rate_hz: must not exceed imu.rate_hz (20 Hz"),
     ("schema_version: 2", "schema_version: must be within [1, 1], got 2"),
     ("link: 3", "link: must be a mapping of keys, got int"),
 ])
@@ -275,6 +300,27 @@ def test_check_config_opens_the_terrain_file_as_run_does(tmp_path: Path) -> None
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert f"{dem}: cannot read as .npz" in proc.stderr
+
+
+def test_check_config_opens_the_files_of_a_config_with_bad_keys_too(tmp_path: Path) -> None:
+    dem = tmp_path / "dem.npz"
+    dem.write_bytes(b"garbage")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"schema_version: 1\nvehicle: {{system_id: 0}}\n"
+                   f"terrain: {{source: grid, grid_file: {dem}}}\n"
+                   f"output: {{predictions_path: {tmp_path}}}\n")
+    proc = _cli("check-config", "--quiet", str(cfg))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.splitlines()
+    assert lines[0] == f"{cfg}: vehicle.system_id: must be within [1, 255], got 0"
+    assert lines[1].startswith(f"{cfg}: terrain: {dem}: not an .npz file")
+    assert lines[2].startswith(f"{cfg}: output.predictions_path: {tmp_path}: cannot open")
+    assert lines[3:] == ["3 errors"]
+    cfg.write_text(f"schema_version: 1\nterrain: {{source: grid, grid_file: {dem}}}\n"
+                   "gpws: {enabled: maybe}\n")  # no terrain is opened without gpws
+    proc = _cli("check-config", "--quiet", str(cfg))
+    assert proc.stderr.splitlines()[1:] == ["1 error"], proc.stderr
 
 
 def test_check_config_finds_a_prediction_log_that_cannot_be_opened(tmp_path: Path) -> None:

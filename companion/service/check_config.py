@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from companion.service.config import ConfigError, load_config
+from companion.service.config import Config, ConfigError, load_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,24 +25,38 @@ def _report(errors: list[str]) -> int:
     return 2
 
 
-def main(args: argparse.Namespace) -> int:
-    try:
-        config = load_config(args.config)
-    except ConfigError as exc:
-        return _report(exc.errors)
+def _file_errors(config: Config, bad_keys: frozenset[str] = frozenset()) -> list[str]:
+    """The terrain and the prediction log path opened as ``run`` opens them (unless a key
+    they need was itself bad)."""
     from companion.service.engine import make_terrain
     from companion.service.predlog import open_error, open_problem
     from companion.service.terrain_files import TerrainFileError
 
     errors = []
+    if not any(k in ("terrain", "gpws", "gpws.enabled") or k.startswith("terrain.")
+               for k in bad_keys):
+        try:
+            make_terrain(config)
+        except TerrainFileError as exc:
+            errors.append(f"{config.source}: terrain: {exc}")
+    if not bad_keys & {"output", "output.predictions_path"}:
+        path = config["output"]["predictions_path"]
+        problem = open_problem(path) if path else None
+        if problem:
+            errors.append(f"{config.source}: {open_error(path, problem)}")
+    return errors
+
+
+def main(args: argparse.Namespace) -> int:
     try:
-        make_terrain(config)
-    except TerrainFileError as exc:
-        errors.append(f"{config.source}: terrain: {exc}")
-    path = config["output"]["predictions_path"]
-    problem = open_problem(path) if path else None
-    if problem:
-        errors.append(f"{config.source}: {open_error(path, problem)}")
+        config = load_config(args.config)
+    except ConfigError as exc:
+        errors = exc.errors
+        if exc.partial is not None:
+            errors = errors + _file_errors(Config(exc.partial, str(args.config)),
+                                           exc.bad_keys)
+        return _report(errors)
+    errors = _file_errors(config)
     if errors:
         return _report(errors)
     print(f"{config.source}: OK")

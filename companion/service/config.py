@@ -28,11 +28,17 @@ MAX_HORIZONS = 5  # TRAJECTORY_REPRESENTATION_WAYPOINTS carries 5 points
 
 
 class ConfigError(ValueError):
-    """A config that cannot be used; ``errors`` holds every problem, one line each."""
+    """A config that cannot be used; ``errors`` holds every problem, one line each.
+    ``partial``: the values read, with the defaults in place of the bad ones, and
+    ``bad_keys`` the keys ("section.key", or a whole "section") that were bad; for checks
+    beyond the keys (``check-config`` opens the files) that can still be made."""
 
-    def __init__(self, errors: list[str]) -> None:
+    def __init__(self, errors: list[str], partial: dict | None = None,
+                 bad_keys: frozenset[str] = frozenset()) -> None:
         super().__init__("\n".join(errors))
         self.errors = list(errors)
+        self.partial = partial
+        self.bad_keys = bad_keys
 
 
 @dataclass(frozen=True)
@@ -327,9 +333,13 @@ def default_text() -> str:
     return importlib.resources.files("companion").joinpath("data/companion.yaml").read_text()
 
 
-def _merge_and_check(base: dict, user: Mapping, name: str) -> list[str]:
-    """Overlay ``user`` on ``base`` in place, checking every key of ``user``."""
+def _merge_and_check(base: dict, user: Mapping, name: str,
+                     bad: set[str] | None = None) -> list[str]:
+    """Overlay ``user`` on ``base`` in place, checking every key of ``user``; a bad value
+    leaves the default in ``base`` and its key ("section.key", or "section") in ``bad``."""
     errors: list[str] = []
+    if bad is None:
+        bad = set()
     for section, value in user.items():
         if section not in SCHEMA:
             hint = _did_you_mean(str(section), SCHEMA)
@@ -340,6 +350,7 @@ def _merge_and_check(base: dict, user: Mapping, name: str) -> list[str]:
             msg = _check(spec, value)
             if msg:
                 errors.append(f"{name}: {section}: {msg}")
+                bad.add(section)
             else:
                 base[section] = _normalised(spec, value)
             continue
@@ -348,6 +359,7 @@ def _merge_and_check(base: dict, user: Mapping, name: str) -> list[str]:
         if not isinstance(value, dict):
             errors.append(f"{name}: {section}: must be a mapping of keys, got "
                           f"{_type_name(value)}")
+            bad.add(section)
             continue
         for key, v in value.items():
             if key not in spec:
@@ -365,72 +377,87 @@ def _merge_and_check(base: dict, user: Mapping, name: str) -> list[str]:
             msg = _check(spec[key], v)
             if msg:
                 errors.append(f"{name}: {section}.{key}: {msg}")
+                bad.add(f"{section}.{key}")
             else:
                 base.setdefault(section, {})[key] = _normalised(spec[key], v)
     return errors
 
 
-def _cross_checks(v: dict, name: str, url_name: str | None = None) -> list[str]:
-    errors = []
+def _cross_checks(v: dict, name: str, url_name: str | None = None,
+                  bad: set[str] | None = None) -> list[str]:
+    """The checks that involve more than one key, or a file a key names; each is made
+    unless a key it reads was itself bad (its default would stand in for the user's
+    value, and the message would be about a value nobody wrote). The keys found wrong
+    are added to ``bad``."""
+    bad = set() if bad is None else bad
+    errors: list[str] = []
+
+    def ok(*keys: str) -> bool:
+        return not any(k in bad or k.partition(".")[0] in bad for k in keys)
+
+    def err(key: str, text: str, where: str | None = None) -> None:
+        errors.append(f"{where or name}: {key}: {text}")
+        bad.add(key)
+
     p = v["prediction"]
-    if not p["jerk_helix_mps3"] < p["jerk_series_mps3"]:
-        errors.append(f"{name}: prediction.jerk_helix_mps3: must be below "
-                      f"prediction.jerk_series_mps3 ({_fmt(p['jerk_series_mps3'])} m/s^3), "
-                      f"got {_fmt(p['jerk_helix_mps3'])}")
+    if ok("prediction.jerk_helix_mps3", "prediction.jerk_series_mps3") \
+            and not p["jerk_helix_mps3"] < p["jerk_series_mps3"]:
+        err("prediction.jerk_helix_mps3", "must be below prediction.jerk_series_mps3 "
+            f"({_fmt(p['jerk_series_mps3'])} m/s^3), got {_fmt(p['jerk_helix_mps3'])}")
     h = p["horizons_s"]
-    if any(b <= a for a, b in itertools.pairwise(h)):
-        errors.append(f"{name}: prediction.horizons_s: must be increasing, got {h}")
+    if ok("prediction.horizons_s") and any(b <= a for a, b in itertools.pairwise(h)):
+        err("prediction.horizons_s", f"must be increasing, got {h}")
+    imu_hz = v["imu"]["rate_hz"]
+    if ok("prediction.output_rate_hz", "imu.rate_hz") and p["output_rate_hz"] > imu_hz:
+        err("prediction.output_rate_hz", f"must not exceed imu.rate_hz ({_fmt(imu_hz)} Hz: "
+            f"an output per IMU sample at most), got {_fmt(p['output_rate_hz'])}")
     t = v["terrain"]
-    if t["source"] == "srtm" and not t["srtm_dir"]:
-        errors.append(f"{name}: terrain.srtm_dir: required when terrain.source is \"srtm\"")
-    if t["source"] == "grid" and not t["grid_file"]:
-        errors.append(f"{name}: terrain.grid_file: required when terrain.source is \"grid\"")
+    for source, key in (("srtm", "srtm_dir"), ("grid", "grid_file")):
+        if ok("terrain.source", f"terrain.{key}") and t["source"] == source and not t[key]:
+            err(f"terrain.{key}", f'required when terrain.source is "{source}"')
     o = t["origin"]
-    if o is not None:
-        if not -90 <= o[0] <= 90:
-            errors.append(f"{name}: terrain.origin: latitude must be within [-90, 90] deg, "
-                          f"got {_fmt(o[0])}")
-        if not -180 <= o[1] <= 180:
-            errors.append(f"{name}: terrain.origin: longitude must be within [-180, 180] deg, "
-                          f"got {_fmt(o[1])}")
-        if not -500 <= o[2] <= 20000:
-            errors.append(f"{name}: terrain.origin: altitude must be within [-500, 20000] m, "
-                          f"got {_fmt(o[2])}")
+    if o is not None and ok("terrain.origin"):
+        for i, (what, lo, hi, unit) in enumerate((("latitude", -90, 90, "deg"),
+                                                  ("longitude", -180, 180, "deg"),
+                                                  ("altitude", -500, 20000, "m"))):
+            if not lo <= o[i] <= hi:
+                err("terrain.origin", f"{what} must be within [{lo}, {hi}] {unit}, "
+                    f"got {_fmt(o[i])}")
     for key in ("caution_text", "warning_text"):
-        if len(v["alerts"][key].encode()) > 50:
-            errors.append(f"{name}: alerts.{key}: must be at most 50 bytes (STATUSTEXT), "
-                          f"got {len(v['alerts'][key].encode())}")
+        n_bytes = len(v["alerts"][key].encode())
+        if ok(f"alerts.{key}") and n_bytes > 50:
+            err(f"alerts.{key}", f"must be at most 50 bytes (STATUSTEXT), got {n_bytes}")
     from companion.link.url import LinkError, parse_url
 
-    try:
-        parse_url(v["link"]["url"])
-    except LinkError as exc:
-        errors.append(f"{url_name or name}: link.url: {exc}")
     lk = v["link"]
-    if lk["reconnect_initial_s"] > lk["reconnect_max_s"]:
-        errors.append(f"{name}: link.reconnect_initial_s: must not exceed "
-                      f"link.reconnect_max_s ({_fmt(lk['reconnect_max_s'])} s), "
-                      f"got {_fmt(lk['reconnect_initial_s'])}")
-    if lk["signing_key_file"]:
-        from companion.link.signing import SigningKeyError, load_key
-
+    if ok("link.url"):
         try:
-            load_key(lk["signing_key_file"])
-        except SigningKeyError as exc:
-            errors.append(f"{name}: link.signing_key_file: {exc}")
-    elif lk["require_signed_input"]:
-        errors.append(f"{name}: link.require_signed_input: needs link.signing_key_file")
+            parse_url(lk["url"])
+        except LinkError as exc:
+            err("link.url", str(exc), url_name)
+    if ok("link.reconnect_initial_s", "link.reconnect_max_s") \
+            and lk["reconnect_initial_s"] > lk["reconnect_max_s"]:
+        err("link.reconnect_initial_s", "must not exceed link.reconnect_max_s "
+            f"({_fmt(lk['reconnect_max_s'])} s), got {_fmt(lk['reconnect_initial_s'])}")
+    if ok("link.signing_key_file", "link.require_signed_input"):
+        if lk["signing_key_file"]:
+            from companion.link.signing import SigningKeyError, load_key
+
+            try:
+                load_key(lk["signing_key_file"])
+            except SigningKeyError as exc:
+                err("link.signing_key_file", str(exc))
+        elif lk["require_signed_input"]:
+            err("link.require_signed_input", "needs link.signing_key_file")
     g = v["gpws"]
     for kind in ("steady", "transient"):
-        if g[f"warning_lookahead_{kind}_s"] > g[f"caution_lookahead_{kind}_s"]:
-            errors.append(f"{name}: gpws.warning_lookahead_{kind}_s: must not exceed "
-                          f"gpws.caution_lookahead_{kind}_s "
-                          f"({_fmt(g[f'caution_lookahead_{kind}_s'])} s), "
-                          f"got {_fmt(g[f'warning_lookahead_{kind}_s'])}")
-    sm = v["smoother"]
-    if sm["lag_samples"] is not None and sm["lag_samples"] * 1.0 / v["imu"]["rate_hz"] > 1.0:
-        errors.append(f"{name}: smoother.lag_samples: must be at most 1 s of samples "
-                      f"({int(v['imu']['rate_hz'])}), got {sm['lag_samples']}")
+        w, c = f"warning_lookahead_{kind}_s", f"caution_lookahead_{kind}_s"
+        if ok(f"gpws.{w}", f"gpws.{c}") and g[w] > g[c]:
+            err(f"gpws.{w}", f"must not exceed gpws.{c} ({_fmt(g[c])} s), got {_fmt(g[w])}")
+    lag = v["smoother"]["lag_samples"]
+    if ok("smoother.lag_samples", "imu.rate_hz") and lag is not None and lag / imu_hz > 1.0:
+        err("smoother.lag_samples", f"must be at most 1 s of samples ({int(imu_hz)}), "
+            f"got {lag}")
     return errors
 
 
@@ -522,6 +549,8 @@ def load_config(path: str | Path | None = None, *, text: str | None = None,
         raise ConfigError(defaults_errors)
     name = "<defaults>"
     errors: list[str] = []
+    bad: set[str] = set()
+    unread = False
     if path is not None or text is not None:
         name = str(path) if path is not None else "<config>"
         if text is None:
@@ -534,16 +563,17 @@ def load_config(path: str | Path | None = None, *, text: str | None = None,
                 raise ConfigError([f"{name}: line {line}: byte 0x{exc.object[exc.start]:02x} "
                                    "is not UTF-8 (save the file as UTF-8)"]) from None
         user, errors = _read_yaml(text, name)
+        unread = user is None  # not YAML, or not a mapping: nothing more to check
         if user is not None:
-            errors += _merge_and_check(values, user, name)
+            errors += _merge_and_check(values, user, name, bad)
             if "schema_version" not in user:
                 errors.append(f"{name}: schema_version: missing (this program reads "
                               f"schema_version: {SCHEMA_VERSION})")
     if overrides:
-        errors += _merge_and_check(values, overrides, overrides_name)
-    if not errors:
+        errors += _merge_and_check(values, overrides, overrides_name, bad)
+    if not unread:
         url_from_option = bool(overrides) and "url" in (overrides.get("link") or {})
-        errors += _cross_checks(values, name, "--link" if url_from_option else None)
+        errors += _cross_checks(values, name, "--link" if url_from_option else None, bad)
     if errors:
-        raise ConfigError(errors)
+        raise ConfigError(errors, None if unread else values, frozenset(bad))
     return Config(values, name)
