@@ -35,6 +35,14 @@ def test_unit_sets(key: str, value: str) -> None:
     assert value in _directives().get(key, []), key
 
 
+def test_a_bad_config_is_not_restarted() -> None:
+    # RestartPreventExitStatus= is about the main process only: an ExecStartPre= config
+    # check failing with 2 would be restarted (Restart=on-failure) up to the start limit
+    d = _directives()
+    assert "2" in d["RestartPreventExitStatus"]
+    assert all(v.startswith("-") for v in d.get("ExecStartPre", [])), d["ExecStartPre"]
+
+
 def test_unit_runs_the_daemon_on_the_etc_config_with_a_watchdog() -> None:
     d = _directives()
     assert d["ExecStart"][0].endswith("companion run --config /etc/companion/companion.yaml")

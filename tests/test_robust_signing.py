@@ -1,6 +1,7 @@
 """MAVLink 2 signing against pymavlink: what we sign verifies there, what it signs verifies
 here; tampered, replayed, too-old and unsigned packets are refused and counted; the key
-file must be mode 0600 (else config error, exit 2); the daemon signs its output."""
+file must be readable by its owner only (else config error, exit 2); the daemon signs its
+output."""
 
 from __future__ import annotations
 
@@ -102,10 +103,15 @@ def test_unsigned_input_passes_unless_signed_input_is_required() -> None:
     assert len(StreamFramer(checker).feed(plain)) == 1 and checker.unsigned_accepted == 1
 
 
-def test_the_key_file_must_be_0600_and_32_bytes(tmp_path: Path) -> None:
+def test_the_key_file_must_be_owner_only_and_32_bytes(tmp_path: Path) -> None:
     assert load_key(_key_file(tmp_path)) == KEY
+    assert load_key(_key_file(tmp_path, 0o400)) == KEY  # as systemd's LoadCredential= gives
+    with pytest.raises(SigningKeyError, match="got 0200"):  # not even its owner may read it
+        load_key(_key_file(tmp_path, 0o200))
+    with pytest.raises(SigningKeyError, match="got 0700"):
+        load_key(_key_file(tmp_path, 0o700))
     assert load_key(_key_file(tmp_path, data=KEY.hex().encode() + b"\n")) == KEY
-    with pytest.raises(SigningKeyError, match="mode 0600, got 0644"):
+    with pytest.raises(SigningKeyError, match=r"owner only \(mode 0600 or 0400\), got 0644"):
         load_key(_key_file(tmp_path, 0o644))
     with pytest.raises(SigningKeyError, match="32 raw bytes or 64 hex digits"):
         load_key(_key_file(tmp_path, data=b"short"))
@@ -122,7 +128,7 @@ def test_the_daemon_refuses_a_key_others_can_read_with_exit_2(tmp_path: Path) ->
                         str(cfg), "--link", f"udpin:127.0.0.1:{free_port()}"],
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2
-    assert "link.signing_key_file" in r.stderr and "mode 0600, got 0640" in r.stderr
+    assert "link.signing_key_file" in r.stderr and "(mode 0600 or 0400), got 0640" in r.stderr
 
 
 @pytest.mark.slow

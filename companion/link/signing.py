@@ -34,8 +34,9 @@ class SigningKeyError(ValueError):
 def load_key(path: str | Path) -> bytes:
     """The 32-byte secret key in ``path``: 32 raw bytes, or 64 hex digits (one line).
 
-    The file must be a regular file of mode 0600 (read/write for its owner only):
-    a key others can read is no secret. Raises SigningKeyError otherwise."""
+    The file must be a regular file that only its owner may read (mode 0600, or 0400 as
+    systemd's LoadCredential= makes it): a key others can read is no secret. Raises
+    SigningKeyError otherwise."""
     p = Path(path)
     try:
         fd = os.open(p, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
@@ -47,9 +48,10 @@ def load_key(path: str | Path) -> bytes:
         if not stat.S_ISREG(st.st_mode):
             raise SigningKeyError(f"{p}: the signing key must be a regular file")
         mode = stat.S_IMODE(st.st_mode)
-        if mode != 0o600:
-            raise SigningKeyError(f"{p}: the signing key file must have mode 0600, got "
-                                  f"{mode:04o} (run: chmod 600 {p})")
+        if mode & 0o177 or not mode & stat.S_IRUSR:
+            raise SigningKeyError(f"{p}: the signing key file must be readable by its owner "
+                                  f"only (mode 0600 or 0400), got {mode:04o} "
+                                  f"(run: chmod 600 {p})")
         data = os.read(fd, 4096)
     finally:
         os.close(fd)
