@@ -291,6 +291,7 @@ class Daemon:
         next_log = now + status_interval
         next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
         self._imu_rate = self._out_rate = 0.0
+        self._imu_rate_whole = False  # _imu_rate measured over a window of steady input
         rate_t, rate_imu, rate_out = now, 0, 0
         link = self.link
         wake = self._wake_r
@@ -349,7 +350,8 @@ class Daemon:
             if now >= next_request:
                 self._request_streams()
                 self._request_origin()
-                next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
+                next_request = now + (REQUEST_EVERY_S if self._imu_rate_whole
+                                      else STATUS_NOTIFY_S)  # soon, from a whole window
             if now >= next_wd:
                 self.notifier.watchdog()
                 next_wd = now + wd_interval
@@ -361,6 +363,9 @@ class Daemon:
                 out = c.predictions
                 dt = now - rate_t
                 if dt >= 1.0:  # the status and the log line can fall in one pass's time
+                    # a window in which the stream began (or the counters restarted, at a
+                    # reload) does not tell its rate: no stream request from it
+                    self._imu_rate_whole = (rate_imu > 0 and imu >= rate_imu) or imu == 0
                     self._imu_rate = (imu - rate_imu) / dt if imu >= rate_imu else 0.0
                     self._out_rate = (out - rate_out) / dt if out >= rate_out else 0.0
                     rate_t, rate_imu, rate_out = now, imu, out
@@ -440,7 +445,8 @@ class Daemon:
         v = self.config.values
         hb = self.engine.vehicle_heartbeat
         rate = float(v["imu"]["rate_hz"])
-        if not v["link"]["request_streams"] or hb is None or self._imu_rate >= 0.9 * rate:
+        if not v["link"]["request_streams"] or hb is None or not self._imu_rate_whole \
+                or self._imu_rate >= 0.9 * rate:
             return
         from companion.link.decode import (
             MSG_ATTITUDE,
