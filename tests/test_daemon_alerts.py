@@ -62,9 +62,9 @@ def test_alert_statustext_on_change_rate_limited_with_qgc_severities(tmp_path: P
     _, out = _run(tmp_path, schedule)
     texts = [(m.severity, m.text) for _, m in out if m.get_type() == "STATUSTEXT"
              and not m.text.startswith("companion:")]
-    assert texts == [(mavlink.MAV_SEVERITY_WARNING, "TERRAIN"),
+    assert texts == [(mavlink.MAV_SEVERITY_ERROR, "TERRAIN"),
                      (mavlink.MAV_SEVERITY_CRITICAL, "PULL UP"),
-                     (mavlink.MAV_SEVERITY_WARNING, "TERRAIN")]
+                     (mavlink.MAV_SEVERITY_ERROR, "TERRAIN")]
     notes = [m for _, m in out if m.get_type() == "STATUSTEXT" and m.text.startswith("companion:")]
     assert [m.text for m in notes] == ["companion: predicting"]
     assert all(m.severity == mavlink.MAV_SEVERITY_INFO for m in notes)

@@ -78,7 +78,7 @@ def test_pull_up_and_collision_come_back_over_udp_before_the_impact(dive: Path,
             texts.append((t0_us, m.severity, m.text))
         elif kind == "COLLISION":
             collisions.append((t0_us, m))
-    assert [t[1:] for t in texts[:2]] == [(mavlink.MAV_SEVERITY_WARNING, "TERRAIN"),
+    assert [t[1:] for t in texts[:2]] == [(mavlink.MAV_SEVERITY_ERROR, "TERRAIN"),
                                           (mavlink.MAV_SEVERITY_CRITICAL, "PULL UP")]
     t_pull_up = texts[1][0]
     lead_s = (impact_us - t_pull_up) * 1e-6

@@ -60,12 +60,11 @@ def test_alert_severities_are_the_ones_qgroundcontrol_speaks_and_pops_up() -> No
     enc = Encoder(1)
     caution = _parse(enc.alert_text(Alert.CAUTION, "TERRAIN"))
     warning = _parse(enc.alert_text(Alert.WARNING, "PULL UP"))
-    assert caution.severity == mavlink.MAV_SEVERITY_WARNING and caution.text == "TERRAIN"
+    assert caution.severity == mavlink.MAV_SEVERITY_ERROR and caution.text == "TERRAIN"
     assert warning.severity == mavlink.MAV_SEVERITY_CRITICAL and warning.text == "PULL UP"
-    # QGroundControl reads aloud severity <= NOTICE, pops up severity <= ERROR.
-    assert SEVERITY[Alert.CAUTION] <= mavlink.MAV_SEVERITY_NOTICE
-    assert SEVERITY[Alert.CAUTION] > mavlink.MAV_SEVERITY_ERROR
-    assert SEVERITY[Alert.WARNING] <= mavlink.MAV_SEVERITY_ERROR
+    # QGroundControl reads aloud severity <= NOTICE, pops up severity <= ERROR: both
+    # alerts are popped up and spoken, the warning the more severe
+    assert SEVERITY[Alert.WARNING] < SEVERITY[Alert.CAUTION] <= mavlink.MAV_SEVERITY_ERROR
 
 
 def test_long_statustext_is_cut_to_50_bytes() -> None:

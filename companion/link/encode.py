@@ -10,9 +10,11 @@ autopilot's IMU time base; ``valid_points`` is 0 when the prediction is not usab
 
 Alert severities, chosen for QGroundControl (it reads aloud every STATUSTEXT of
 severity NOTICE or higher and pops up those of ERROR or higher as critical vehicle
-messages): caution -> MAV_SEVERITY_WARNING (listed in orange and spoken), warning ->
-MAV_SEVERITY_CRITICAL (spoken and popped up). Service notes ("predicting", "reset")
-go out as MAV_SEVERITY_INFO: listed, not spoken.
+messages), so that both alerts are popped up and spoken, each with its own label:
+caution -> MAV_SEVERITY_ERROR ("Error: TERRAIN"), warning -> MAV_SEVERITY_CRITICAL
+("Critical: PULL UP"). A degraded input goes out as MAV_SEVERITY_WARNING (listed in
+orange and spoken); service notes ("predicting", "reset") as MAV_SEVERITY_INFO: listed,
+not spoken.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ UINT16_MAX = 0xFFFF
 
 SEVERITY = {
     Alert.NONE: mavlink.MAV_SEVERITY_INFO,
-    Alert.CAUTION: mavlink.MAV_SEVERITY_WARNING,
+    Alert.CAUTION: mavlink.MAV_SEVERITY_ERROR,
     Alert.WARNING: mavlink.MAV_SEVERITY_CRITICAL,
 }
 
