@@ -4,7 +4,8 @@
 # default. A config file you pass with --config is read over these defaults, so it
 # only needs the keys it changes. Loading is strict: an unknown key, a wrong type
 # or a value out of range is an error that names the key (exit status 2).
-# Units are in the key names; SI everywhere, degrees only where the name says _deg.
+# Units are in the key names; SI everywhere, degrees only where the name says _deg
+# (or _dps, degrees per second) and in terrain.origin's latitude and longitude.
 # config/f16.yaml holds the values for the paper's F-16 stream.
 
 # Version of this schema. Must be 1.
@@ -19,8 +20,8 @@ vehicle:
 
 link:
   # Where the autopilot is, as a pymavlink mavutil URL: "udpin:127.0.0.1:14550",
-  # "udpout:10.0.0.1:14550", "tcp:127.0.0.1:5760", "/dev/ttyAMA0,921600", or a
-  # .tlog path (replay). --link on the command line overrides it.
+  # "udpout:10.0.0.1:14550", "tcp:127.0.0.1:5760", "/dev/ttyAMA0,921600" (a .tlog is
+  # not a link: `companion replay LOG.tlog`). --link on the command line overrides it.
   # Default "udpin:127.0.0.1:14550" (UDP listens on loopback only unless named).
   url: "udpin:127.0.0.1:14550"
   # Our own MAVLink component id (MAV_COMP_ID_ONBOARD_COMPUTER = 191). 1..255. Default 191.
@@ -46,10 +47,13 @@ link:
   # Phase gain of that loop per sample (its frequency gain follows): smaller
   # filters more jitter and follows clock drift more slowly. (0, 1). Default 0.01.
   clock_alpha: 0.01
-  # How often the daemon logs its counters and sends sd_notify STATUS. [0.1, 3600] s. Default 10.
+  # How often the daemon logs its counters (its sd_notify STATUS, which
+  # `systemctl status` shows, is renewed every 2 s or this, if shorter). [0.1, 3600] s.
+  # Default 10.
   status_interval_s: 10.0
   # Ask the autopilot (MAV_CMD_SET_MESSAGE_INTERVAL, every 5 s while its HEARTBEAT is
-  # heard and HIGHRES_IMU arrives below 90 % of imu.rate_hz) for HIGHRES_IMU at
+  # heard and HIGHRES_IMU arrives below 90 % of imu.rate_hz, measured over a second or
+  # more of input) for HIGHRES_IMU at
   # imu.rate_hz and ATTITUDE and LOCAL_POSITION_NED at state_rate_hz. true/false. Default true.
   request_streams: true
   # Rate asked for ATTITUDE and LOCAL_POSITION_NED. [1, 200] Hz. Default 50.
@@ -101,18 +105,19 @@ smoother:
   gyro_noise_radps: 0.001745
   # Process-noise spectral density q of the (m+1)-th derivative (the paper's
   # sigma_w), from `companion tune`. Accelerometer in (m/s^2)^2 / s^5, gyro in
-  # (rad/s)^2 / s^7. > 0.
+  # (rad/s)^2 / s^7. (0, 1e15].
   accel_q: 201200.0
   gyro_q: 184500.0
   # Smoother lag L in samples; null takes L = int(1/|ln lambda_max|) of the gyro
-  # filter (the paper's rule, L = 12 at 200 Hz). Integer [0, 200] or null. Default null.
+  # filter (the paper's rule, L = 12 at 200 Hz). Integer [0, 200], at most 1 s of
+  # samples (imu.rate_hz), or null. Default null.
   lag_samples: null
 
 prediction:
-  # Prediction horizons in seconds after t0, at most 5 (the waypoint message's
-  # limit), each in (0, 60]. Default [1, 2, 3, 4, 5].
+  # Prediction horizons in seconds after t0, increasing, at most 5 (the waypoint
+  # message's limit), each in (0, 60]. Default [1, 2, 3, 4, 5].
   horizons_s: [1.0, 2.0, 3.0, 4.0, 5.0]
-  # Outputs per second on the IMU clock. (0, 50]. Default 20.
+  # Outputs per second on the IMU clock. (0, 50], at most imu.rate_hz. Default 20.
   output_rate_hz: 20.0
   # How the intrinsic variables k1, k2, dk1/ds are estimated:
   #   "paper": from velocity, acceleration and agility (Eq. 2), literally;
@@ -132,7 +137,8 @@ prediction:
 
 cones:
   # Normal load-factor steps dn_z of the cones of feasible positions (Eq. 17).
-  # Each in (0, 10]. Default [1, 2] as in the paper's figures.
+  # Up to 8 steps ([]: no cones), each in (0, 10]. Default [1, 2] as in the paper's
+  # figures.
   load_factor_steps: [1.0, 2.0]
   # Structural load-factor limit: n_z + dn_z <= n_max. [1, 15]. Default 4.
   n_max: 4.0
@@ -148,7 +154,8 @@ terrain:
   # Gridded DEM file (.tif or .npz). Required when source is "grid".
   grid_file: null
   # Geodetic origin of the NED frame when the autopilot sends no GPS_GLOBAL_ORIGIN:
-  # [lat_deg, lon_deg, alt_msl_m], or null to wait for GPS_GLOBAL_ORIGIN.
+  # [lat_deg, lon_deg, alt_msl_m] within [-90, 90], [-180, 180], [-500, 20000], or null
+  # to wait for GPS_GLOBAL_ORIGIN.
   origin: null
 
 gpws:
@@ -220,7 +227,7 @@ alerts:
   statustext: true
   # The same alert is not sent again within this time (IMU clock). [0, 3600] s. Default 7.
   repeat_s: 7.0
-  # Texts (at most 50 characters; QGroundControl speaks them).
+  # Texts (at most 50 bytes in UTF-8; QGroundControl speaks them).
   caution_text: "TERRAIN"
   warning_text: "PULL UP"
   # Also send COLLISION (msg 247) with the time to breach and the clearance while an
