@@ -35,3 +35,17 @@ def test_unknown_subcommand_is_a_usage_error_without_traceback() -> None:
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert "invalid choice" in proc.stderr
+
+
+def test_ctrl_c_outside_a_stopping_loop_exits_130_saying_so(tmp_path, monkeypatch,
+                                                             capsys) -> None:
+    from companion.service.subcommands import make_main
+
+    (tmp_path / "slow_start.py").write_text(
+        '"""A subcommand interrupted while it starts."""\n'
+        "def add_arguments(parser):\n    pass\n\n"
+        "def main(args):\n    raise KeyboardInterrupt\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    main = make_main("tool", "a tool", {"start": ("slow_start", "starts slowly")})
+    assert main(["start"]) == 130
+    assert capsys.readouterr().err == "tool start: interrupted\n"

@@ -44,7 +44,8 @@ def make_main(
         args = parser.parse_args(argv)
         try:
             return int(module.main(args) or 0)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # before (or outside) a loop that stops cleanly on it
+            print(f"{prog} {chosen}: interrupted", file=sys.stderr)
             return 130
         except BrokenPipeError:
             # stdout closed by the reader (``| head``): stop quietly, as a shell tool does;
