@@ -231,3 +231,51 @@ def test_replay_leaves_the_collector_as_it_found_it_and_makes_no_garbage(tmp_pat
     write_turn_tlog(log, duration_s=20.0)
     replay_file(log, cfg, tmp_path / "p.jsonl")
     assert gc.collect() <= short + 20  # a 4x longer log: no more garbage per message
+
+
+def test_replay_refuses_to_write_over_its_input_or_one_output_over_the_other(
+        turn_log, tmp_path) -> None:
+    log = tmp_path / "flight.tlog"
+    log.write_bytes(turn_log[0].read_bytes())
+    original = log.read_bytes()
+    (tmp_path / "link.tlog").symlink_to(log)
+    other = tmp_path / "p.jsonl"
+    cases = {
+        "the log as the prediction log": ("--predictions", str(log)),
+        "a link to the log as the prediction log": ("--predictions", str(tmp_path / "link.tlog")),
+        "the log spelt otherwise as --out": ("--predictions", str(other),
+                                             "--out", str(tmp_path / "." / "flight.tlog")),
+        "one file for both outputs": ("--predictions", str(other), "--out", str(other)),
+    }
+    for why, args in cases.items():
+        proc = _run(str(log), "--config", str(F16), *args)
+        assert proc.returncode == 2, why
+        assert "refusing to overwrite it" in proc.stderr and "Traceback" not in proc.stderr
+        assert log.read_bytes() == original, why
+    assert not other.exists()
+
+
+def test_replay_that_cannot_write_its_prediction_log_exits_1_saying_how_much(
+        turn_log, tmp_path) -> None:
+    full = tmp_path / "full.jsonl"
+    full.symlink_to("/dev/full")  # every write: No space left on device
+    proc = _run(str(turn_log[0]), "--config", str(F16), "--predictions", str(full))
+    assert proc.returncode == 1, proc.stderr
+    n = json.loads(proc.stdout)["predictions"]
+    assert f"{full}: {n} of {n} predictions could not be written (No space left on device)" \
+        in proc.stderr
+    assert "nothing predicted" not in proc.stderr
+
+
+def test_a_damaged_stamp_does_not_stretch_the_span_of_the_log(turn_log, tmp_path) -> None:
+    data = turn_log[0].read_bytes()
+    starts, at = [], 0
+    while at < len(data):  # records: an 8-byte stamp, then a MAVLink 2 frame
+        assert data[at + 8] == 0xFD
+        starts.append(at)
+        at += 8 + 12 + data[at + 9] + (13 if data[at + 10] & 1 else 0)
+    mid = starts[len(starts) // 2]
+    damaged = tmp_path / "damaged.tlog"  # one stamp in the middle 2^62 us (146,000 years) on
+    damaged.write_bytes(data[:mid] + (1 << 62).to_bytes(8, "big") + data[mid + 8:])
+    summary = replay_file(damaged, load_config(F16), tmp_path / "p.jsonl")
+    assert 0.9 * DURATION_S < summary["log_span_s"] <= DURATION_S + 0.1, summary["log_span_s"]

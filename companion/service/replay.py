@@ -13,6 +13,7 @@ import argparse
 import gc
 import json
 import logging
+import os
 import struct
 import sys
 import time
@@ -22,6 +23,18 @@ from companion.service.config import ConfigError, load_config
 from companion.service.logsetup import setup_logging
 
 log = logging.getLogger("companion")
+
+MAX_STAMP_STEP_US = 60_000_000  # a longer step between two stamps is a pause or damage
+
+
+def _same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether paths ``a`` and ``b`` name one file (a link, another spelling, or the same
+    path for a file that does not exist yet)."""
+    try:
+        sa, sb = os.stat(a), os.stat(b)
+    except OSError:
+        return Path(a).resolve() == Path(b).resolve()
+    return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +53,9 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
     """Replay ``tlog`` through the engine; return a summary (counters, timings).
 
     Ctrl-C stops it after a whole message, with ``interrupted`` in the summary and both
-    files holding whole lines and records up to there."""
+    files holding whole lines and records up to there. ``log_span_s`` is the time the
+    log covers: the sum of the forward steps of its stamps, each up to a minute (a
+    longer one is a pause of the recording or a damaged stamp)."""
     from companion.link.decode import FrameCounters, iter_tlog
     from companion.service.engine import Engine
     from companion.service.predlog import PredictionLog
@@ -63,7 +78,8 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
     hb_interval_us = int(1e6 / float(config["link"]["heartbeat_rate_hz"]))
     pack_stamp = struct.Struct(">Q").pack
     next_hb = None
-    first = last = None
+    last = None
+    span_us = 0
     n = 0
     t_start = time.perf_counter()
     handle, write_log = engine.handle, engine.write_log
@@ -80,10 +96,9 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
                 n += 1
                 handle(frame, stamp)
                 write_log()
-                if first is None:
-                    first = last = stamp
-                elif stamp > last:
-                    last = stamp  # the span: first to latest (a damaged stamp can go back)
+                if last is not None and 0 < stamp - last <= MAX_STAMP_STEP_US:
+                    span_us += stamp - last
+                last = stamp
                 if out_f is not None:
                     if next_hb is None or stamp >= next_hb:
                         engine.out.append(engine.heartbeat(stamp))
@@ -99,13 +114,15 @@ def replay_file(tlog: str | Path, config, predictions: str | Path,
             if out_f is not None:
                 out_f.close()
     wall_s = time.perf_counter() - t_start
-    span_s = 0.0 if first is None else (last - first) * 1e-6
+    span_s = span_us * 1e-6
     return {
         "messages": n,
         "log_span_s": span_s,
         "wall_s": wall_s,
         "realtime_factor": span_s / wall_s if wall_s > 0 else float("inf"),
         "lines": predlog.lines_written,
+        "lines_dropped": predlog.lines_dropped,
+        "log_error": predlog.error,
         "frames": frames.as_dict(),
         "interrupted": stop.is_set(),
         **engine.counters(),
@@ -125,6 +142,14 @@ def main(args: argparse.Namespace) -> int:
     if not path.is_file():
         print(f"{path}: no such file", file=sys.stderr)
         return 2
+    outputs = [("--predictions", args.predictions)] + (
+        [("--out", args.out)] if args.out is not None else [])
+    for i, (flag, out) in enumerate(outputs):
+        for other, what in [("the input log", path), *outputs[:i]]:
+            if _same_file(out, what):
+                print(f"{flag} {out}: the same file as {other}; refusing to overwrite it",
+                      file=sys.stderr)
+                return 2
     from companion.service.terrain_files import TerrainFileError
 
     try:
@@ -150,6 +175,11 @@ def main(args: argparse.Namespace) -> int:
               f"({summary['log_span_s']:.1f} s of log): {kept} hold what came before",
               file=sys.stderr)
         return 130
+    if summary["lines_dropped"] or summary["log_error"]:
+        print(f"{args.predictions}: {summary['lines_dropped']} of "
+              f"{summary['lines'] + summary['lines_dropped']} predictions could not be "
+              f"written ({summary['log_error'] or 'write failed'})", file=sys.stderr)
+        return 1
     if not summary["lines"]:
         imu = summary["accepted"].get("HIGHRES_IMU", 0)
         print(f"{path}: nothing predicted: {imu} HIGHRES_IMU of system "
