@@ -8,7 +8,8 @@ them by a regularised clock, t_k = t_{k-1} + T, steered by an alpha-beta trackin
 (least-squares line fit at start-up, fading to fixed small gains), so the jitter
 reaches neither the interpolation of attitude and position at t0 nor the output ticks.
 It also detects what must reset the pipeline: time going backwards (an autopilot
-reboot), gaps (lost samples, a link outage), a change of time base.
+reboot), gaps (lost samples, a link outage), a change of time base. ``ImuRateCheck``
+tells a stream at another rate than the configured one, which the clock cannot follow.
 
 ``BootClockMap`` maps ``time_boot_ms`` of ATTITUDE / LOCAL_POSITION_NED onto the IMU
 base: the identity (x1000) when the IMU stamps are boot time; with UNIX IMU stamps the
@@ -148,6 +149,53 @@ class ImuClock:
         self._last_raw = stamp_us
         self._n = 1
         return event, stamp_us
+
+
+class ImuRateCheck:
+    """The rate of the HIGHRES_IMU stream from its own stamps, against the configured one.
+
+    The smoother's gains and the clock are made for ``rate_hz``. A faster stream runs
+    ahead of the clock (its period may move 5 %) and reads as time going backwards every
+    few samples; a much slower one as lost samples filled in. ``update(stamp_us)``, once
+    per sample taken, counts samples over windows of ``window_s`` of stamps; two windows
+    in a row off by more than the tolerance make ``mismatch`` true, one window within it
+    false again. Returns True when ``mismatch`` changed. A stamp going back or jumping
+    ahead by more than a window starts a new window."""
+
+    def __init__(self, rate_hz: float, *, window_s: float = 0.5, low: float = 0.7,
+                 high: float = 1.1) -> None:
+        self.rate_hz = rate_hz
+        self.measured_hz: float | None = None
+        self.mismatch = False
+        self._window_us = window_s * 1e6
+        self._low_hz, self._high_hz = low * rate_hz, high * rate_hz
+        self._start_us: int | None = None
+        self._last_us = 0
+        self._n = 0
+        self._off = 0  # windows in a row off the rate
+
+    def update(self, stamp_us: int) -> bool:
+        start, last = self._start_us, self._last_us
+        self._last_us = stamp_us
+        if start is None or stamp_us <= last or stamp_us - last > self._window_us:
+            self._start_us, self._n = stamp_us, 0
+            return False
+        self._n += 1
+        span = stamp_us - start
+        if span < self._window_us:
+            return False
+        hz = self._n * 1e6 / span
+        self.measured_hz = hz
+        self._start_us, self._n = stamp_us, 0
+        was = self.mismatch
+        if self._low_hz <= hz <= self._high_hz:
+            self._off = 0
+            self.mismatch = False
+        else:
+            self._off += 1
+            if self._off >= 2:
+                self.mismatch = True
+        return self.mismatch is not was
 
 
 class BootClockMap:

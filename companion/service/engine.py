@@ -41,7 +41,7 @@ from companion.link.encode import (
     Encoder,
     trajectory_points,
 )
-from companion.link.timebase import BootClockMap, ClockEvent, ImuClock
+from companion.link.timebase import BootClockMap, ClockEvent, ImuClock, ImuRateCheck
 from companion.samples import Alert, AttitudeSample, ImuSample, PositionSample, Status
 from companion.service.config import Config
 from companion.service.predlog import PredictionLog
@@ -50,6 +50,7 @@ log = logging.getLogger("companion")
 
 _COLLISION_INTERVAL_US = 1_000_000
 _DEGRADED_HOLD_US = 500_000  # bad input this recent keeps the state degraded
+_RESET_LOG_US = 1_000_000  # one log line per second per kind of reset (the rest counted)
 _CLOCK_OK = ClockEvent.OK
 
 
@@ -95,6 +96,7 @@ class Engine:
                               regularise=bool(link["regularise_imu_clock"]),
                               alpha=float(link["clock_alpha"]))
         self.boot_map = BootClockMap()
+        self.rate_check = ImuRateCheck(float(imu["rate_hz"]))
         self.pipeline = pipeline if pipeline is not None else make_pipeline(config)
         key = None
         if link.get("signing_key_file"):
@@ -119,6 +121,8 @@ class Engine:
         self.alert_texts = {Alert.CAUTION: al["caution_text"], Alert.WARNING: al["warning_text"]}
         self.collision = bool(al["collision"])
         self.resets: Counter[str] = Counter()
+        self._reset_logged_us: dict[str, int] = {}
+        self._resets_unlogged: Counter[str] = Counter()
         self.statuses: Counter[str] = Counter()
         self.predictions = 0
         self.origin: tuple[float, float, float] | None = None
@@ -185,6 +189,8 @@ class Engine:
                 return
         if self.degraded == "link silent":
             self._recovered()
+        if self.rate_check.update(time_usec):
+            self._rate_changed()
         clock = self.clock
         event, t_us = clock.update(time_usec)
         self._last_raw_imu_us = time_usec
@@ -305,6 +311,18 @@ class Engine:
             self.out.append(self.encoder.statustext(SEVERITY_WARNING,
                                                     f"companion: degraded ({reason})"))
 
+    def _rate_changed(self) -> None:
+        rc = self.rate_check
+        if rc.mismatch:
+            self._degrade("IMU rate", f"HIGHRES_IMU comes at {rc.measured_hz:.0f} Hz, "
+                          f"imu.rate_hz is {rc.rate_hz:g}: nothing is predicted until they "
+                          "agree; set imu.rate_hz to the autopilot's rate")
+        else:
+            log.info("HIGHRES_IMU at %.0f Hz: the rate imu.rate_hz says again",
+                     rc.measured_hz)
+            if self.degraded == "IMU rate":
+                self._recovered()
+
     def _recovered(self) -> None:
         log.info("recovered from degraded state (%s)", self.degraded)
         self.degraded = None
@@ -316,6 +334,8 @@ class Engine:
         if d == "bad input":
             if now_rx_us - self._bad_rx_us > _DEGRADED_HOLD_US:
                 self._recovered()
+                if self.rate_check.mismatch:
+                    self.degraded = "IMU rate"  # still: said when it began
         elif d is None and self.last_imu_rx_us is not None \
                 and now_rx_us - self.last_imu_rx_us > self.stale_us:
             self._degrade("link silent", f"no HIGHRES_IMU for "
@@ -347,7 +367,15 @@ class Engine:
         self.out.append(self.encoder.statustext(SEVERITY_INFO, text))
 
     def _reset(self, why: str, key: str) -> None:
-        log.warning("reset: %s", why)
+        rx, last = self.last_imu_rx_us, self._reset_logged_us.get(key)
+        if last is None or rx is None or rx - last >= _RESET_LOG_US:
+            more = self._resets_unlogged.pop(key, 0)
+            log.warning("reset: %s%s", why, f" ({more} more since the last one logged)"
+                        if more else "")
+            if rx is not None:
+                self._reset_logged_us[key] = rx
+        else:
+            self._resets_unlogged[key] += 1
         self._info_text(f"companion: reset ({key})", self.last_imu_t_us)
         self.resets[key] += 1
         self.pipeline.reset()
@@ -383,6 +411,8 @@ class Engine:
         """Checks, status bookkeeping and the trajectory packet; returns the prediction
         as sent (BAD_INPUT in place of one whose points the message cannot carry)."""
         points = None
+        if pred.status is Status.OK and self.rate_check.mismatch:
+            pred = dataclasses.replace(pred, status=Status.BAD_INPUT, alert=self._alert)
         if pred.status is Status.OK:
             points = trajectory_points(pred)
             if points is None:
