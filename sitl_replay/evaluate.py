@@ -277,6 +277,8 @@ def main(args: argparse.Namespace) -> int:
         return _error(str(exc))
     smoother = None
     if args.report:
+        if Path(args.report).exists() and not Path(args.report).is_dir():
+            return _error(f"--report {args.report}: not a directory")
         if args.tlog and not Path(args.tlog).is_file():
             return _error(f"--tlog {args.tlog}: no such file")
         if args.config:

@@ -372,6 +372,9 @@ def main(args: argparse.Namespace) -> int:
                               linger_s=args.linger_s, peer_timeout_s=args.peer_timeout_s,
                               progress=not args.no_progress)
     except (OSError, TimeoutError) as exc:
+        if args.record is not None and getattr(exc, "filename", None) is not None \
+                and Path(exc.filename) == Path(args.record):
+            return _error(f"--record {args.record}: {exc.strerror or exc}")
         print(f"sitl-replay send: link {args.link}: {exc}", file=sys.stderr)
         return 1
     print(format_summary(result, args.speed, args.record))

@@ -64,3 +64,15 @@ def test_report_writes_four_figures_and_a_summary(tmp_path: Path) -> None:
         assert len(data) > 10_000, name
     summary = (rep / "summary.md").read_text()
     assert "[all]" in summary and "fig3_error_vs_s0.png" in summary
+
+
+def test_a_report_path_that_is_a_file_is_refused_before_the_evaluation(tmp_path: Path) -> None:
+    taken = tmp_path / "summary.md"
+    taken.write_text("mine\n")
+    proc = subprocess.run([sys.executable, "-m", "sitl_replay.cli", "evaluate", "--truth",
+                           str(tmp_path / "none.truth.csv"), "--predictions",
+                           str(tmp_path / "none.jsonl"), "--report", str(taken)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert f"--report {taken}: not a directory" in proc.stderr and proc.stdout == ""
+    assert taken.read_text() == "mine\n"

@@ -250,6 +250,15 @@ def test_a_record_path_that_is_a_directory_is_a_usage_error(tmp_path: Path) -> N
     assert proc.returncode == 2 and f"--record {tmp_path}: is a directory" in proc.stderr
 
 
+def test_a_record_path_that_cannot_be_written_is_named_not_the_link(tmp_path: Path) -> None:
+    tlog = tmp_path / "flight.tlog"
+    write_test_tlog(tlog, duration_s=0.1)
+    proc, _ = _send_fast_to_silent_echo(tlog, "--record", "/proc/x.tlog")
+    assert proc.returncode == 2, proc.stderr
+    assert "--record /proc/x.tlog: " in proc.stderr and "link" not in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
 @pytest.mark.parametrize("speed", ["1e-300", "-1", "inf", "nan"])
 def test_an_absurd_speed_is_a_usage_error(tmp_path: Path, speed: str) -> None:
     tlog = tmp_path / "flight.tlog"
