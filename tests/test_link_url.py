@@ -30,6 +30,9 @@ def test_accepted_urls(url: str, expected: LinkUrl) -> None:
     ("udpin:127.0.0.1", "expected udpin:HOST:PORT"),
     ("/dev/ttyS0,fast", "baud rate must be an integer"),
     ("localhost", "expected udpin:HOST:PORT, udpout:HOST:PORT"),
+    ("udpin:[::1]:14550", "IPv6 addresses are not supported"),
+    ("udpout:fe80::1:14550", "IPv6 addresses are not supported"),
+    ("tcp:[2001:db8::1]:5760", "IPv6 addresses are not supported"),
 ])
 def test_rejected_urls_say_why(url: str, message: str) -> None:
     with pytest.raises(LinkError, match=message.replace("[", r"\[").replace("(", r"\(")):

@@ -2,7 +2,8 @@
 
 ``udpin:HOST:PORT`` (``udp:`` is the same), ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
 ``tcpin:HOST:PORT``, a serial device ``/dev/ttyX[,BAUD]``. A UDP/TCP listen address
-without a host (``udpin::14550``, ``udpin:14550``) listens on 127.0.0.1.
+without a host (``udpin::14550``, ``udpin:14550``) listens on 127.0.0.1. IPv4 only
+(pymavlink's sockets are): an IPv6 address is refused as such.
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ def parse_url(url: str) -> LinkUrl:
     if scheme in ("udpin", "tcpin") and rest.isdigit():
         rest = ":" + rest
     m = _HOSTPORT.match(rest)
+    if m is None and (rest.startswith("[") or rest.count(":") > 1):
+        raise LinkError(f"{url}: IPv6 addresses are not supported (the links are IPv4): "
+                        f"expected {scheme}:HOST:PORT with an IPv4 address or a host name")
     if m is None:
         raise LinkError(f"{url}: expected {scheme}:HOST:PORT")
     host, port = m.group("host"), int(m.group("port"))
