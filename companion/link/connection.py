@@ -6,11 +6,14 @@ A UDP listen address without a host (``udpin::14550``, ``udpin:14550``) listens 
 127.0.0.1: nothing is exposed beyond the machine unless the config names an address.
 The framing and decoding are ours (``companion.link.decode``), and so is the ``udpin``
 transport (``companion.link.udp_listener``: output only to senders of valid frames);
-the other transports are pymavlink's. .tlog files are read by ``companion replay``.
+the other transports are pymavlink's. A listen address that does not resolve or is not
+this machine's is a ``LinkError`` (a config error, exit 2). .tlog files are read by
+``companion replay``.
 """
 
 from __future__ import annotations
 
+import errno
 import socket
 
 from pymavlink import mavutil
@@ -22,6 +25,26 @@ from companion.link.url import LinkError, LinkUrl, parse_url
 __all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
 
 TCP_CONNECT_TIMEOUT_S = 1.0
+
+
+def _listen_error(url: LinkUrl, exc: OSError) -> Exception:
+    """What a failed bind of ``url`` means: a LinkError (exit 2) when the config names
+    an address this machine cannot listen on, else the OSError (exit 1, restarted)."""
+    host = url.target.rpartition(":")[0]
+    if isinstance(exc, socket.gaierror):
+        return LinkError(f"{url}: cannot listen: {host} is not a known host name "
+                         f"({exc.strerror}); name an address of this machine (127.0.0.1, "
+                         f"0.0.0.0 for all)")
+    if exc.errno == errno.EADDRNOTAVAIL:
+        return LinkError(f"{url}: cannot listen: {host} is not an address of this machine "
+                         f"({exc.strerror}); name one of its own (127.0.0.1, 0.0.0.0 for all)")
+    if exc.errno == errno.EACCES:
+        return LinkError(f"{url}: cannot listen: {exc.strerror} (a port below 1024 needs "
+                         f"privileges)")
+    if exc.errno == errno.EADDRINUSE:
+        return OSError(f"{url}: cannot listen: {exc.strerror} (is another companion or "
+                       "MAVLink tool on that port?)")
+    return OSError(f"{url}: cannot listen: {exc.strerror or exc}")
 
 
 class Link:
@@ -42,8 +65,7 @@ class Link:
             try:
                 self._udp = UdpListener(host, int(port), peer_timeout_s=udp_peer_timeout_s)
             except OSError as exc:
-                raise OSError(f"{url}: cannot listen: {exc.strerror or exc} (is another "
-                              "companion or MAVLink tool on that port?)") from None
+                raise _listen_error(url, exc) from None
             return
         old_timeout = socket.getdefaulttimeout()
         try:
@@ -54,7 +76,11 @@ class Link:
                 # (and the watchdog) for the kernel's ~2 min: pymavlink's socket takes this
                 socket.setdefaulttimeout(TCP_CONNECT_TIMEOUT_S if url.scheme == "tcp" else None)
                 self._conn = mavutil.mavlink_connection(str(url), **kwargs)
-        except (OSError, ValueError) as exc:
+        except OSError as exc:
+            if url.scheme == "tcpin":
+                raise _listen_error(url, exc) from None
+            raise OSError(f"{url}: cannot open: {exc}") from exc
+        except ValueError as exc:
             raise OSError(f"{url}: cannot open: {exc}") from exc
         except Exception as exc:  # pymavlink raises plain Exception for some failures
             raise OSError(f"{url}: cannot open: {exc}") from exc

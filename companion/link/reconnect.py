@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 
 from companion.link.connection import Link, open_link
-from companion.link.url import parse_url
+from companion.link.url import LinkError, parse_url
 
 log = logging.getLogger("companion")
 
@@ -155,7 +155,7 @@ class ReconnectingLink:
             return False
         try:
             self.link = self._opener(self._url, **self._kw)
-        except OSError as exc:
+        except (OSError, LinkError) as exc:  # LinkError: a listen address gone meanwhile
             self.failed_attempts += 1
             delay = self.backoff.next_delay_s()
             self.next_attempt_s = now_s + delay
