@@ -6,14 +6,17 @@ A UDP listen address without a host (``udpin::14550``, ``udpin:14550``) listens 
 127.0.0.1: nothing is exposed beyond the machine unless the config names an address.
 The framing and decoding are ours (``companion.link.decode``), and so is the ``udpin``
 transport (``companion.link.udp_listener``: output only to senders of valid frames);
-the other transports are pymavlink's. A listen address that does not resolve or is not
-this machine's is a ``LinkError`` (a config error, exit 2). .tlog files are read by
-``companion replay``.
+the other transports are pymavlink's sockets and serial ports, read here: a ``tcpin``
+peer that closes is "closed by the peer" as on ``tcp``. A listen address that does not
+resolve or is not this machine's is a ``LinkError`` (a config error, exit 2). .tlog
+files are read by ``companion replay``.
 """
 
 from __future__ import annotations
 
 import errno
+import logging
+import os
 import socket
 
 from pymavlink import mavutil
@@ -23,6 +26,8 @@ from companion.link.udp_listener import RCVBUF_BYTES, UdpListener
 from companion.link.url import LinkError, LinkUrl, parse_url
 
 __all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
+
+log = logging.getLogger("companion")
 
 TCP_CONNECT_TIMEOUT_S = 1.0
 
@@ -101,9 +106,14 @@ class Link:
     def read(self) -> bytes:
         """Waiting bytes, b"" if none. Raises OSError when the link is gone: a serial
         device that vanished (pyserial's SerialException), a TCP reset or close."""
-        if self.url.scheme == "tcp":  # the socket itself: pymavlink prints and closes on EOF
+        scheme = self.url.scheme
+        if scheme in ("tcp", "tcpin"):  # the socket itself: pymavlink prints and closes
+            # on EOF (tcp), or returns "" and leaves the socket readable (tcpin: a spin)
+            sock = self._conn.port if scheme == "tcp" else self._accepted()
+            if sock is None:
+                return b""
             try:
-                data = self._conn.port.recv(65536)
+                data = sock.recv(65536)
             except (BlockingIOError, InterruptedError):
                 return b""
             if not data:
@@ -116,6 +126,21 @@ class Link:
             return b""
         return data if isinstance(data, bytes) else bytes(data, "latin-1") \
             if isinstance(data, str) else bytes(data)
+
+    def _accepted(self) -> socket.socket | None:
+        """tcpin: the peer's socket, accepting it first if one is waiting (None if not)."""
+        conn = self._conn
+        if conn.port is None:
+            try:
+                sock, addr = conn.listen.accept()
+            except (BlockingIOError, InterruptedError):
+                return None
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            os.set_inheritable(sock.fileno(), False)
+            conn.port, conn.fd = sock, sock.fileno()
+            log.info("link %s: connection from %s:%d", self.url, addr[0], addr[1])
+        return conn.port
 
     @property
     def rx_ns(self) -> int | None:
