@@ -6,10 +6,12 @@ A UDP listen address without a host (``udpin::14550``, ``udpin:14550``) listens 
 127.0.0.1: nothing is exposed beyond the machine unless the config names an address.
 The framing and decoding are ours (``companion.link.decode``), and so is the ``udpin``
 transport (``companion.link.udp_listener``: output only to senders of valid frames);
-the other transports are pymavlink's sockets and serial ports, read here: a ``tcpin``
-peer that closes is "closed by the peer" as on ``tcp``. A listen address that does not
-resolve or is not this machine's is a ``LinkError`` (a config error, exit 2). .tlog
-files are read by ``companion replay``.
+the other transports are pymavlink's sockets and serial ports, read and written here:
+a ``tcpin`` peer that closes is "closed by the peer" as on ``tcp``; ``udpout`` resolves
+its host once, at open, and a send that fails raises (``ReconnectingLink`` reports it);
+a TCP or serial peer that stops reading gets whole frames or none, never a wait.
+A listen address that does not resolve or is not this machine's is a ``LinkError`` (a
+config error, exit 2). .tlog files are read by ``companion replay``.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ __all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
 log = logging.getLogger("companion")
 
 TCP_CONNECT_TIMEOUT_S = 1.0
+STREAMS = ("tcp", "tcpin", "serial")
+# a send that found the socket's buffer full: the packet is dropped, the link is fine
+_FULL = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS)
 
 
 def _listen_error(url: LinkUrl, exc: OSError) -> Exception:
@@ -55,7 +60,8 @@ def _listen_error(url: LinkUrl, exc: OSError) -> Exception:
 class Link:
     """An open link: ``fileno()`` for select, ``read()`` (non-blocking, b"" when
     nothing is waiting), ``accept_sender()`` once what was read held a valid frame,
-    ``write(packet)``, ``close()``."""
+    ``write(packet)`` (never blocks; False when the packet was dropped, whole, because
+    the buffer is full; raises OSError when the send failed), ``close()``."""
 
     def __init__(self, url: LinkUrl, *, source_system: int, source_component: int,
                  udp_peer_timeout_s: float = 0.0) -> None:
@@ -65,13 +71,25 @@ class Link:
                   "retries": 0}  # tcp: one connect attempt, no sleeps (reconnect.py retries)
         self.is_listener = url.scheme in ("udpin", "tcpin")
         self._udp: UdpListener | None = None
+        self._stream = url.scheme in STREAMS
+        self._pending = b""  # the rest of a frame a full buffer cut: sent before any other
+        self.frames_dropped = 0  # whole packets dropped on a full buffer
+        host, _, port = url.target.rpartition(":")
         if url.scheme == "udpin":
-            host, _, port = url.target.rpartition(":")
             try:
                 self._udp = UdpListener(host, int(port), peer_timeout_s=udp_peer_timeout_s)
             except OSError as exc:
                 raise _listen_error(url, exc) from None
             return
+        self._dest: tuple | None = None
+        if url.scheme == "udpout":
+            # once, here: pymavlink resolved inside its write, swallowed the failure and
+            # then sent to the unresolved name, a blocking lookup per packet
+            try:
+                self._dest = socket.getaddrinfo(host, int(port), socket.AF_INET,
+                                                socket.SOCK_DGRAM)[0][4]
+            except socket.gaierror as exc:
+                raise OSError(f"{url}: cannot resolve {host}: {exc.strerror}") from None
         old_timeout = socket.getdefaulttimeout()
         try:
             if url.scheme == "serial":
@@ -139,6 +157,7 @@ class Link:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             os.set_inheritable(sock.fileno(), False)
             conn.port, conn.fd = sock, sock.fileno()
+            self._pending = b""
             log.info("link %s: connection from %s:%d", self.url, addr[0], addr[1])
         return conn.port
 
@@ -159,17 +178,61 @@ class Link:
         """False while a UDP listener has heard no valid frame (no one to send to)."""
         return self._udp.has_peer if self._udp is not None else True
 
-    def write(self, packet: bytes) -> None:
+    def write(self, packet: bytes) -> bool:
+        """Send ``packet`` now or not at all: True if it went (or has no one to go to),
+        False if it was dropped whole because the buffer is full (``frames_dropped``).
+        Raises OSError, naming the link and the address, when the send failed."""
         if self._udp is not None:
             self._udp.write(packet)
-            return
+            return True
+        if self._stream:
+            return self._write_stream(packet)
         try:
-            if self.url.scheme == "tcp":
-                self._conn.port.send(packet)
-            else:
-                self._conn.write(packet)
-        except OSError:
-            pass  # a link without a peer (yet), or gone: the next read says which
+            self._conn.port.sendto(packet, self._dest)
+        except OSError as exc:
+            if exc.errno in _FULL:
+                self.frames_dropped += 1
+                return False
+            raise OSError(f"{self.url}: sending to {self._dest[0]}:{self._dest[1]} failed: "
+                          f"{exc.strerror or exc}") from None
+        return True
+
+    def _write_stream(self, packet: bytes) -> bool:
+        """A byte stream (TCP, serial) to a peer that may stop reading: a send that the
+        buffer cuts short keeps the rest of its frame, which goes before anything else;
+        while that rest cannot go, new packets are dropped whole. So the peer sees whole
+        frames only and the loop never waits (a blocking send would stall it, and
+        pyserial's write with write_timeout=0 loops until the device drains)."""
+        pending = self._pending
+        if pending:
+            n = self._send_some(pending)
+            self._pending = pending[n:]
+            if self._pending:
+                self.frames_dropped += 1
+                return False
+        n = self._send_some(packet)
+        if n == 0 and packet:
+            self.frames_dropped += 1
+            return False
+        self._pending = packet[n:]
+        return True
+
+    def _send_some(self, data: bytes) -> int:
+        """Bytes of ``data`` the kernel took (0 when its buffer is full)."""
+        scheme = self.url.scheme
+        try:
+            if scheme == "serial":
+                return os.write(self._conn.port.fd, data)
+            sock = self._conn.port
+            if sock is None:  # tcpin with no peer yet: no one to send to
+                return len(data)
+            return sock.send(data)
+        except (BlockingIOError, InterruptedError):
+            return 0
+        except OSError as exc:
+            if exc.errno in _FULL:
+                return 0
+            raise OSError(f"{self.url}: send failed: {exc.strerror or exc}") from None
 
     def close(self) -> None:
         if self._udp is not None:

@@ -7,8 +7,16 @@ random factor in [0.75, 1.25] (jitter: several companions on one bus do not retr
 step). While DOWN, ``fileno()`` is None so the caller's select() sleeps until
 ``next_attempt_s`` (no busy loop). The backoff starts over once a reopened link has
 delivered data. A TCP or serial link that is not there at start is retried the same
-way (``WAITED_FOR_AT_START``). A UDP listener never goes down on its own: a peer that
-went away is a silent link, which the engine reports (``Engine.poll``).
+way (``WAITED_FOR_AT_START``; also ``udpout``, whose host may not resolve yet). A UDP
+listener never goes down on its own: a peer that went away is a silent link, which the
+engine reports (``Engine.poll``).
+
+Sends: on a stream (TCP, serial) a send that fails means the connection is gone: the
+link goes DOWN at once. On ``udpout`` each send is its own attempt: the link stays open,
+``state`` is "failing" (``reason`` the error, with the address) until one succeeds;
+warned at the first failure and then at most every ``WARN_EVERY_S`` with the count. A
+peer that does not read fills the buffer: whole packets are dropped, counted and
+warned the same way (the state stays "up").
 """
 
 from __future__ import annotations
@@ -18,14 +26,15 @@ import random
 import time
 from collections.abc import Callable
 
-from companion.link.connection import Link, open_link
+from companion.link.connection import STREAMS, Link, open_link
 from companion.link.url import LinkError, parse_url
 
 log = logging.getLogger("companion")
 
 # Links that may come up after us (a mavlink-router's TCP server, a USB serial adapter
 # still enumerating): not there at start, they are retried like a lost one
-WAITED_FOR_AT_START = ("tcp", "serial")
+WAITED_FOR_AT_START = ("tcp", "serial", "udpout")
+WARN_EVERY_S = 10.0  # repeated send failures and drops: one warning per this, with a count
 
 
 class Backoff:
@@ -77,6 +86,15 @@ class ReconnectingLink:
         self.reconnects = 0
         self.failed_attempts = 0
         self.last_outage_s: float | None = None
+        self.send_failures = 0
+        self.frames_dropped = 0  # whole packets dropped on a full buffer (all opens)
+        self._failed_since_warn = 0  # send failures not yet in a warning
+        self._dropped_since_warn = 0
+        self._next_fail_warn_s = 0.0
+        self._next_drop_warn_s = 0.0
+        self._failing_since_s = 0.0  # the current run of failed sends (state "failing")
+        self._failures_at_start = 0
+        self._episode_warned = False  # that run was warned about: its end is logged too
         self._fresh = False  # reopened, no data yet
         try:
             self.link: Link | None = opener(url, **self._kw)
@@ -121,8 +139,18 @@ class ReconnectingLink:
             self.link.accept_sender()
 
     def write(self, packet: bytes) -> None:
-        if self.link is not None:
-            self.link.write(packet)
+        link = self.link
+        if link is None:
+            return
+        try:
+            sent = link.write(packet)
+        except OSError as exc:
+            self._send_failed(str(exc) or type(exc).__name__, time.monotonic())
+            return
+        if not sent:
+            self._dropped(time.monotonic())
+        elif self.state == "failing":
+            self._send_works()
 
     def close(self) -> None:
         if self.link is not None:
@@ -138,6 +166,48 @@ class ReconnectingLink:
         self.link = None
         self.losses += 1
         self._down(reason, now_s, "lost")
+
+    def _send_failed(self, reason: str, now_s: float) -> None:
+        if self.url.scheme in STREAMS:  # a connection or device that is gone
+            self.lost(reason, now_s)
+            return
+        reason = reason.removeprefix(f"{self.url}: ")  # the status and log name the link
+        self.send_failures += 1
+        self._failed_since_warn += 1
+        if self.state != "failing" or reason != self.reason:
+            self.state = "failing"
+            self.reason = reason
+            self._failing_since_s = now_s
+            self._failures_at_start = self.send_failures - 1
+            self._episode_warned = False
+        if now_s >= self._next_fail_warn_s:
+            n = self._failed_since_warn
+            log.warning("link %s: %s%s (the link stays open: each send tries again)",
+                        self.url, reason, "" if n == 1 else f" ({n} sends failed since the "
+                        "last warning)")
+            self._failed_since_warn = 0
+            self._next_fail_warn_s = now_s + WARN_EVERY_S
+            self._episode_warned = True
+            self._changed(f"link {self.url}: sends fail ({reason})")
+
+    def _send_works(self) -> None:
+        self.state = "up"
+        self.reason = ""
+        if self._episode_warned:  # a flapping link: one warning and one of these per 10 s
+            n = self.send_failures - self._failures_at_start
+            log.info("link %s: sends work again after %d failed over %.1f s", self.url, n,
+                     time.monotonic() - self._failing_since_s)
+            self._changed(f"link {self.url}: sends work again")
+
+    def _dropped(self, now_s: float) -> None:
+        self.frames_dropped += 1
+        self._dropped_since_warn += 1
+        if now_s >= self._next_drop_warn_s:
+            log.warning("link %s: send buffer full (a peer or device that does not read): "
+                        "%d packet%s dropped whole (%d in all)", self.url, self._dropped_since_warn,
+                        "" if self._dropped_since_warn == 1 else "s", self.frames_dropped)
+            self._dropped_since_warn = 0
+            self._next_drop_warn_s = now_s + WARN_EVERY_S
 
     def _down(self, reason: str, now_s: float, how: str) -> None:
         """DOWN from ``now_s`` (the link already closed), the next attempt after a backoff."""
@@ -182,4 +252,5 @@ class ReconnectingLink:
 
     def as_dict(self) -> dict:
         return {"state": self.state, "losses": self.losses, "reconnects": self.reconnects,
-                "failed_attempts": self.failed_attempts, "last_outage_s": self.last_outage_s}
+                "failed_attempts": self.failed_attempts, "last_outage_s": self.last_outage_s,
+                "send_failures": self.send_failures, "frames_dropped": self.frames_dropped}
