@@ -282,3 +282,24 @@ def test_highres_imu_with_an_absurd_time_is_rejected_and_counted(t: int) -> None
     """0, or past 2255 as UNIX time: no clock; such a stamp must not reach the time ring."""
     r, d = _decode_one(_pack(_imu(t=t)))
     assert r is None and d.counters == {"HIGHRES_IMU.time_usec": 1} and d.rejected == 1
+
+
+def test_tlog_walk_checks_the_crc_of_messages_it_does_not_read_as_the_live_framer_does(
+) -> None:
+    """A record of a message the service does not read (VFR_HUD) whose CRC fails is not
+    handed on: replay and the live link count the same frames and CRC failures."""
+    hud = _pack(mavlink.MAVLink_vfr_hud_message(21.5, 22.0, 90, 40, 120.0, 1.5))
+    bad = bytearray(hud)
+    bad[12] ^= 0x55  # a payload byte
+    packets = [_pack(_imu()), hud, bytes(bad), _pack(_imu(t=61_005_000))]
+    stamp = struct.pack(">Q", 1_767_225_600_000_000)
+    counters = FrameCounters()
+    walked = [f for _, f in iter_tlog(b"".join(stamp + p for p in packets), counters)]
+    framer = StreamFramer()
+    live = [f for p in packets for f in framer.feed_datagram(p)]
+    assert [f.msgid for f in walked] == [mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+                                         mavlink.MAVLINK_MSG_ID_VFR_HUD,
+                                         mavlink.MAVLINK_MSG_ID_HIGHRES_IMU]
+    assert walked == live
+    assert (counters.frames, counters.bad_crc) == (framer.counters.frames,
+                                                   framer.counters.bad_crc) == (3, 1)

@@ -129,7 +129,11 @@ def _frame_at(buf: bytes, i: int, n: int, counters: FrameCounters,
     """Try to read one frame starting at ``buf[i]`` (a magic byte).
 
     Returns (length consumed or 0 if the frame is incomplete, frame or None if it is
-    not valid/not checkable). A CRC failure consumes one byte so the caller resyncs."""
+    not valid/not checkable). A CRC failure consumes one byte so the caller resyncs.
+    The CRC of every frame of a known message id is checked, read or not, so that the
+    live link and a replay count the same frames. ``check_all``: a byte stream, where
+    a frame that cannot be checked (unknown id) is not trusted for its length either;
+    without it (a tlog record) the frame is stepped over by its length."""
     magic = buf[i]
     if magic == 0xFD:
         if i + 10 > n:
@@ -159,12 +163,10 @@ def _frame_at(buf: bytes, i: int, n: int, counters: FrameCounters,
         # a stream cannot trust the length of a frame it cannot check: garbage that looks
         # like one would swallow the real frames after it, so resync on the next byte
         return (-1 if check_all else total), None
-    if check_all or msgid in WANTED:
-        end = i + hdr + plen
-        crc = buf[end] | (buf[end + 1] << 8)
-        if packet_crc(buf[i + 1:end], extra) != crc:
-            counters.bad_crc += 1
-            return -1, None
+    end = i + hdr + plen
+    if packet_crc(buf[i + 1:end], extra) != buf[end] | (buf[end + 1] << 8):
+        counters.bad_crc += 1
+        return -1, None
     if incompat & 0x01:
         counters.signed += 1
     counters.frames += 1
@@ -254,7 +256,6 @@ def iter_tlog(data: bytes, counters: FrameCounters | None = None
     i = 0
     unpack_record = _RECORD.unpack_from
     crc_extra = CRC_EXTRA.get
-    wanted = WANTED
     crc = _crc16
     new_frame = _new_frame
     while i + 9 <= n:
@@ -266,10 +267,9 @@ def iter_tlog(data: bytes, counters: FrameCounters | None = None
             total = plen + 25 if incompat & 0x01 else plen + 12
             msgid = data[j + 7] | (data[j + 8] << 8) | (data[j + 9] << 16)
             extra = crc_extra(msgid)
-            if j + total <= n and extra is not None and (
-                    msgid not in wanted
-                    or crc(_BYTE[extra], crc(data[j + 1:end], 0xFFFF))
-                    == data[end] | (data[end + 1] << 8)):
+            if j + total <= n and extra is not None and crc(
+                    _BYTE[extra], crc(data[j + 1:end], 0xFFFF)) == data[end] | (
+                    data[end + 1] << 8):
                 if incompat & 0x01:
                     counters.signed += 1
                 counters.frames += 1
