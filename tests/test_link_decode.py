@@ -303,3 +303,74 @@ def test_tlog_walk_checks_the_crc_of_messages_it_does_not_read_as_the_live_frame
     assert walked == live
     assert (counters.frames, counters.bad_crc) == (framer.counters.frames,
                                                    framer.counters.bad_crc) == (3, 1)
+
+
+def _counting_frame_at(monkeypatch) -> list[int]:
+    """Count the candidate frame starts the framer examines (calls of ``_frame_at``)."""
+    import companion.link.decode as decode
+
+    calls = [0]
+    inner = decode._frame_at
+
+    def counted(*args, **kwargs):
+        calls[0] += 1
+        return inner(*args, **kwargs)
+
+    monkeypatch.setattr(decode, "_frame_at", counted)
+    return calls
+
+
+@pytest.mark.parametrize("garbage", [b"\xfd" * 65507, b"\xfe" * 65507, b"\xfd\x01" * 32753,
+                                     np.random.default_rng(3).integers(
+                                         0, 256, 65507, dtype=np.uint8).tobytes()],
+                         ids=["0xfd", "0xfe", "0xfd01", "random"])
+def test_a_garbage_datagram_is_dropped_whole_after_one_candidate_and_counted(
+        monkeypatch, garbage: bytes) -> None:
+    """A 64 KiB datagram of garbage, even of magic bytes only, costs at most one candidate
+    frame start (the byte-wise search tried each magic byte: ~0.15 s of Python for 0xFD);
+    it is counted as dropped, and the next datagram's frame is still read."""
+    calls = _counting_frame_at(monkeypatch)
+    framer = StreamFramer()
+    assert framer.feed_datagram(garbage) == []
+    assert calls[0] <= 1
+    c = framer.counters
+    assert (c.skipped_bytes, c.garbage_datagrams, c.frames) == (len(garbage), 1, 0)
+    (frame,) = framer.feed_datagram(_pack(_imu(t=62_000_000)))
+    assert Decoder(1, 1).decode(frame).time_usec == 62_000_000
+    assert (c.skipped_bytes, c.garbage_datagrams, c.frames) == (len(garbage), 1, 1)
+
+
+def test_a_datagram_of_several_frames_gives_them_all_and_drops_only_the_garbage_after_them(
+        monkeypatch) -> None:
+    """What legitimate senders put in one datagram: frames back to back, MAVLink 1 and 2,
+    signed, of messages we do not read and of ids the dialect does not know (stepped over
+    by their length). Garbage after them is dropped from its first byte on; the frames
+    before it are kept. One candidate per frame, one for the garbage."""
+    from pymavlink.dialects.v10 import common as v1
+
+    from companion.link.encode import Encoder
+    from companion.link.signing import KEY_BYTES
+
+    signed = Encoder(1, signing_key=bytes(range(KEY_BYTES)), signing_timestamp=1).heartbeat(4)
+    unknown = bytearray(_pack(mavlink.MAVLink_vfr_hud_message(1.0, 2.0, 3, 4, 5.0, 6.0)))
+    unknown[7:10] = b"\xfe\xff\x00"  # a message id the dialect does not know
+    att_v1 = v1.MAVLink_attitude_message(77, 0.1, 0.2, 0.3, 0, 0, 0).pack(
+        v1.MAVLink(None, srcSystem=1, srcComponent=1))
+    frames_in = [_pack(_imu(t=61_000_000)), signed, bytes(unknown), att_v1,
+                 _pack(mavlink.MAVLink_vfr_hud_message(21.5, 22.0, 90, 40, 120.0, 1.5)),
+                 _pack(_imu(t=61_005_000))]
+    garbage = b"\xfd\x00garbage" + b"\xfd" * 300
+    each_alone = [f for p in frames_in for f in StreamFramer().feed(p)]
+    calls = _counting_frame_at(monkeypatch)
+    framer = StreamFramer()
+    got = framer.feed_datagram(b"".join(frames_in) + garbage)
+    assert [f.msgid for f in got] == [mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+                                      mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+                                      mavlink.MAVLINK_MSG_ID_ATTITUDE,
+                                      mavlink.MAVLINK_MSG_ID_VFR_HUD,
+                                      mavlink.MAVLINK_MSG_ID_HIGHRES_IMU]
+    assert got == each_alone
+    c = framer.counters
+    assert (c.frames, c.signed, c.unchecked) == (5, 1, 1)
+    assert (c.skipped_bytes, c.garbage_datagrams) == (len(garbage), 1)
+    assert calls[0] <= len(frames_in) + 1

@@ -1,7 +1,7 @@
 """MAVLink frames in, validated raw readings out, with counters of what was rejected.
 
 Two framers share one decoder, so the daemon and the replay see the same values:
-``StreamFramer`` splits a byte stream (UDP datagrams, serial, TCP) into frames;
+``StreamFramer`` splits a byte stream (serial, TCP) or a UDP datagram into frames;
 ``iter_tlog`` walks a .tlog (8-byte big-endian UNIX µs stamp + raw packet per record).
 Both check the CRC (with the message's CRC_EXTRA) of every message they hand on.
 
@@ -97,9 +97,11 @@ def _fit(payload: bytes, size: int) -> bytes:
 
 
 class FrameCounters:
-    """What the framers saw: accepted frames, CRC failures, bytes skipped to resync."""
+    """What the framers saw: accepted frames, CRC failures, bytes skipped to resync or
+    dropped as garbage, datagrams that held garbage."""
 
-    __slots__ = ("bad_crc", "frames", "signed", "skipped_bytes", "unchecked")
+    __slots__ = ("bad_crc", "frames", "garbage_datagrams", "signed", "skipped_bytes",
+                 "unchecked")
 
     def __init__(self) -> None:
         self.frames = 0
@@ -107,6 +109,7 @@ class FrameCounters:
         self.skipped_bytes = 0
         self.unchecked = 0  # frames of message ids the dialect does not know
         self.signed = 0
+        self.garbage_datagrams = 0  # datagrams dropped from a byte that starts no frame
 
     def as_dict(self) -> dict[str, int]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -133,7 +136,7 @@ def _frame_at(buf: bytes, i: int, n: int, counters: FrameCounters,
     The CRC of every frame of a known message id is checked, read or not, so that the
     live link and a replay count the same frames. ``check_all``: a byte stream, where
     a frame that cannot be checked (unknown id) is not trusted for its length either;
-    without it (a tlog record) the frame is stepped over by its length."""
+    without it (a tlog record, a datagram) the frame is stepped over by its length."""
     magic = buf[i]
     if magic == 0xFD:
         if i + 10 > n:
@@ -221,14 +224,46 @@ class StreamFramer:
         return out
 
     def feed_datagram(self, data: bytes) -> list[Frame]:
-        """Frames of one UDP datagram. MAVLink never splits a frame across datagrams, so
-        an incomplete frame at the end is dropped (counted in ``skipped_bytes``) rather
-        than joined with the next datagram: a truncated packet followed by another could
-        otherwise pass the 16-bit CRC by chance (1 in 65536)."""
-        out = self.feed(data)
-        if self._tail:
-            self.counters.skipped_bytes += len(self._tail)
-            self._tail = b""
+        """Frames of one UDP datagram, read frame by frame from its first byte.
+
+        A datagram holds whole frames back to back (pymavlink, MAVProxy, mavlink-router and
+        the autopilots never split one across datagrams), so from the first byte that does
+        not start a valid frame (no magic, unknown incompat flags, a CRC failure, a frame
+        cut short) the rest of the datagram is garbage: dropped whole, counted in
+        ``skipped_bytes`` and ``garbage_datagrams``, not searched byte by byte for a magic
+        as a stream is. That bounds the work per datagram by the frames it holds, at most
+        one per 8 bytes, whatever its content; the byte-wise search tried every magic
+        byte (~0.15 s for a 64 KiB datagram of 0xFD). A frame of a message id the dialect
+        does not know (``unchecked``) is stepped over by its length, so the frames after it
+        are read. A frame cut short is never joined with the next datagram either: a
+        truncated packet followed by another could pass the 16-bit CRC by chance."""
+        buf = data if type(data) is bytes else bytes(data)
+        n = len(buf)
+        i = 0
+        out: list[Frame] = []
+        counters = self.counters
+        checker = self.checker
+        while i < n:
+            magic = buf[i]
+            if magic == 0xFD:
+                # MAVLink 2 defines only the signed flag: a receiver drops other flags
+                if i + 2 < n and buf[i + 2] & 0xFE:
+                    break
+            elif magic != 0xFE:
+                break
+            used, frame = _frame_at(buf, i, n, counters, check_all=False)
+            if used <= 0:
+                break
+            if frame is not None:
+                if checker is not None and not checker.check(
+                        buf, i, used, magic == 0xFD and bool(buf[i + 2] & 0x01)):
+                    self.rejected_signing += 1
+                else:
+                    out.append(frame)
+            i += used
+        if i < n:
+            counters.skipped_bytes += n - i
+            counters.garbage_datagrams += 1
         return out
 
     def reset(self) -> None:
