@@ -241,6 +241,7 @@ class Daemon:
         e = self.engine
         c = e.counters()
         bad = e.decoder.rejected  # readings of our vehicle rejected as bad
+        fc = self.framer.counters
         ignored = sum(c["rejected"].values()) - bad  # other systems, duplicates, superseded
         state = "waiting for the vehicle" if e.last_imu_rx_us is None else \
             f"prediction {e.last_status.value if e.last_status else 'none'}"
@@ -251,7 +252,9 @@ class Daemon:
         text = (f"link {self.link.url}: {state}; imu {self._imu_rate:.1f} Hz, "
                 f"out {self._out_rate:.1f} Hz; predictions {c['predictions']}, "
                 f"resets {sum(c['resets'].values())}, rejected {bad}, ignored {ignored}, "
-                f"bad frames {self.framer.counters.bad_crc}")
+                f"bad frames {fc.bad_crc}, garbage {fc.skipped_bytes} bytes")
+        if fc.garbage_datagrams:
+            text += f" in {fc.garbage_datagrams} datagrams"
         if self.checker is not None:
             k = self.checker
             text += (f", signing: bad {k.bad_signature} replayed {k.replayed} "
