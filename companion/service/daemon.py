@@ -38,6 +38,9 @@ REQUEST_EVERY_S = 5.0
 GC_YOUNG_OBJECTS = 700  # collect once this many container objects were allocated (Python's
 # own default threshold), but only after an output is finished, never before it is sent
 LATENCY_WINDOW = 1000  # receive -> trajectory sent latencies kept for the status (~50 s)
+READ_BUDGET_S = 0.02  # longest a loop pass keeps reading the link: a flood waits in the
+# socket while the loop pings the watchdog, answers signals and sends heartbeats
+READS_PER_PASS = 256
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -486,10 +489,15 @@ class Daemon:
                                                   MSG_GPS_GLOBAL_ORIGIN))
 
     def _read_link(self) -> None:
+        """Read and handle what waits on the link, for at most ``READS_PER_PASS`` reads
+        and ``READ_BUDGET_S``: whatever the input (a flood of large datagrams, a backlog)
+        the loop gets back to the watchdog, signals and heartbeats; the rest stays queued
+        in the socket for the next pass."""
         link, framer = self.link, self.framer
         feed = framer.feed_datagram if self._datagrams else framer.feed
         self.link_reads += 1
-        for _ in range(256):  # bounded, so heartbeats and signals are served
+        end_s = time.monotonic() + READ_BUDGET_S
+        for _ in range(READS_PER_PASS):
             data = link.read(time.monotonic())  # a lost link goes down here, logged
             if not data:
                 return
@@ -523,6 +531,8 @@ class Daemon:
             if engine.predictions != outputs and self._batches is not None:
                 self._batches.tick_arrived(rx_us, engine.pipeline.next_output_us)
             engine.write_log()
+            if time.monotonic() >= end_s:
+                return
 
     def shutdown(self) -> int:
         self.notifier.stopping()
