@@ -12,6 +12,7 @@ import pytest
 from test_link_synth import read_tlog_messages, write_turn_tlog
 
 from companion.link.decode import (
+    MAX_DATAGRAM_FRAMES,
     DecodeLimits,
     Decoder,
     FrameCounters,
@@ -374,3 +375,22 @@ def test_a_datagram_of_several_frames_gives_them_all_and_drops_only_the_garbage_
     assert (c.frames, c.signed, c.unchecked) == (5, 1, 1)
     assert (c.skipped_bytes, c.garbage_datagrams) == (len(garbage), 1)
     assert calls[0] <= len(frames_in) + 1
+
+
+@pytest.mark.parametrize("frame", [b"\xfd\x00\x00\x00\x00\x01\x01\xff\xff\xff\x00\x00",
+                                   _pack(mavlink.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 3))],
+                         ids=["unknown_id", "heartbeat"])
+def test_a_datagram_of_thousands_of_short_frames_is_read_up_to_its_bound(
+        monkeypatch, frame: bytes) -> None:
+    """The shortest frames, back to back over 64 KiB (~5000, ~15 ms of Python to walk):
+    the first ``MAX_DATAGRAM_FRAMES`` are read (more than a 1500-byte datagram can hold),
+    the rest is dropped as garbage."""
+    data = frame * (65507 // len(frame))
+    calls = _counting_frame_at(monkeypatch)
+    framer = StreamFramer()
+    got = framer.feed_datagram(data)
+    assert calls[0] == MAX_DATAGRAM_FRAMES
+    c = framer.counters
+    assert c.frames + c.unchecked == MAX_DATAGRAM_FRAMES and len(got) == c.frames
+    assert (c.skipped_bytes, c.garbage_datagrams) == (
+        len(data) - MAX_DATAGRAM_FRAMES * len(frame), 1)

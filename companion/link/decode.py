@@ -80,6 +80,12 @@ _LAYOUT: dict[int, tuple[struct.Struct, int]] = {
 }
 WANTED: frozenset[int] = frozenset(_LAYOUT)
 
+# Frames read from one datagram at most; the rest of it is dropped as garbage. More than a
+# 1500-byte datagram can hold (122 of the shortest MAVLink 2 frames, 184 of MAVLink 1), so
+# no real sender reaches it; it bounds the work a 64 KiB datagram of the shortest frames
+# costs (~5000 of them, ~15 ms) to ~1 ms.
+MAX_DATAGRAM_FRAMES = 256
+
 HIGHRES_IMU_ACC_GYRO_BITS = 0x3F  # HIGHRES_IMU_UPDATED_{X,Y,Z}ACC | {X,Y,Z}GYRO
 # The HIGHRES_IMU fields the decoder reads, in wire order: time_usec, x/y/zacc, x/y/zgyro,
 # (magnetometer, pressures, temperature: skipped), fields_updated, id.
@@ -228,22 +234,25 @@ class StreamFramer:
 
         A datagram holds whole frames back to back (pymavlink, MAVProxy, mavlink-router and
         the autopilots never split one across datagrams), so from the first byte that does
-        not start a valid frame (no magic, unknown incompat flags, a CRC failure, a frame
-        cut short) the rest of the datagram is garbage: dropped whole, counted in
-        ``skipped_bytes`` and ``garbage_datagrams``, not searched byte by byte for a magic
-        as a stream is. That bounds the work per datagram by the frames it holds, at most
-        one per 8 bytes, whatever its content; the byte-wise search tried every magic
-        byte (~0.15 s for a 64 KiB datagram of 0xFD). A frame of a message id the dialect
-        does not know (``unchecked``) is stepped over by its length, so the frames after it
-        are read. A frame cut short is never joined with the next datagram either: a
-        truncated packet followed by another could pass the 16-bit CRC by chance."""
+        not start a valid frame (no magic, incompat flags MAVLink 2 does not define, a CRC
+        failure, a frame cut short) the rest of the datagram is garbage: dropped whole and
+        counted (``skipped_bytes``, ``garbage_datagrams``), not searched byte by byte as a
+        stream is, where each magic byte was a candidate frame (~0.15 s for a 64 KiB
+        datagram of 0xFD). A frame of an id the dialect does not know (``unchecked``) is
+        stepped over by its length, so that the frames after it are read; past
+        ``MAX_DATAGRAM_FRAMES`` frames the rest is dropped too. So the work per datagram
+        is bounded whatever its content. A frame cut short is never joined with the next
+        datagram: a truncated packet followed by another could pass the 16-bit CRC by
+        chance."""
         buf = data if type(data) is bytes else bytes(data)
         n = len(buf)
         i = 0
         out: list[Frame] = []
         counters = self.counters
         checker = self.checker
-        while i < n:
+        frames_left = MAX_DATAGRAM_FRAMES
+        while i < n and frames_left:
+            frames_left -= 1
             magic = buf[i]
             if magic == 0xFD:
                 # MAVLink 2 defines only the signed flag: a receiver drops other flags
