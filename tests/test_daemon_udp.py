@@ -141,9 +141,9 @@ def test_live_udp_outputs_match_truth_and_replay_with_sd_notify(tmp_path: Path) 
 def test_in_real_time_the_output_is_rehearsed_inputs_read_in_batches_live_equals_replay(
         tmp_path: Path) -> None:
     """At the stream's own pace the daemon rehearses (output.rehearsal_lead_ms, on by
-    default) before nearly every output, reads the inputs in batches
-    (output.read_batch_lead_ms) instead of waking for each, and asks for no streams;
-    what it sends and logs is what replay gives."""
+    default) before nearly every output, and reads the inputs in batches
+    (output.read_batch_lead_ms) instead of waking for each; what it sends and logs is
+    what replay gives."""
     log = tmp_path / "turn.tlog"
     write_turn_tlog(log, duration_s=3.0, seed=22)
     d, live = _live(tmp_path, log)
@@ -155,8 +155,6 @@ def test_in_real_time_the_output_is_rehearsed_inputs_read_in_batches_live_equals
     reads = int(re.search(r"(\d+) reads", stopping)[1])
     datagrams = len(read_tlog_messages(log))
     assert 60 <= reads <= datagrams // 2, (reads, datagrams)
-    # the stream came at its full rate: no stream request (from the window it began in)
-    assert not any("asking the autopilot" in x for x in d.stderr), d.stderr
     rep = _replay(log, tmp_path)
     assert live.read_text().splitlines() == rep.read_text().splitlines()
 

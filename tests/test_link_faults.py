@@ -121,8 +121,9 @@ def test_udpout_sends_that_fail_are_warned_rate_limited_and_in_the_status(
     try:
         assert d.wait_for(d.ready, 20), "\n".join(d.stderr)
         assert d.wait_for(lambda: d.log_has("Permission denied"), 5), d.stderr[-5:]
-        assert d.wait_for(lambda: any("Permission denied" in s and addr in s
-                                      for s in d.statuses()), 5), d.statuses()[-3:]
+        assert d.wait_for(lambda: any("SENDS FAILING" in s and "Permission denied" in s
+                                      and addr in s for s in d.statuses()), 5), \
+            d.statuses()[-3:]
         time.sleep(3.0)  # 30 more failed heartbeats at 10 Hz
         warnings = [x for x in d.stderr if "WARNING" in x and "Permission denied" in x]
         assert 1 <= len(warnings) <= 3, warnings  # not one per send

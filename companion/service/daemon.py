@@ -29,6 +29,7 @@ from companion.service.config import Config, ConfigError, load_config
 from companion.service.engine import Engine
 from companion.service.logsetup import setup_logging
 from companion.service.read_batches import ReadBatches, expected_arrival_us
+from companion.service.stream_rates import StreamRates
 
 log = logging.getLogger("companion")
 
@@ -248,12 +249,14 @@ class Daemon:
         ignored = sum(c["rejected"].values()) - bad  # other systems, duplicates, superseded
         state = "waiting for the vehicle" if e.last_imu_rx_us is None else \
             f"prediction {e.last_status.value if e.last_status else 'none'}"
-        if self.link.state != "up":
+        if self.link.state == "failing":  # open, but what we send does not go out
+            state = f"SENDS FAILING ({self.link.reason})"
+        elif self.link.state != "up":
             state = f"DOWN ({self.link.reason}), reconnecting"
         elif e.degraded:
             state += f", DEGRADED ({e.degraded})"
-        text = (f"link {self.link.url}: {state}; imu {self._imu_rate:.1f} Hz, "
-                f"out {self._out_rate:.1f} Hz; predictions {c['predictions']}, "
+        text = (f"link {self.link.url}: {state}; imu {self._rates.imu_hz:.1f} Hz, "
+                f"out {self._rates.out_hz:.1f} Hz; predictions {c['predictions']}, "
                 f"resets {sum(c['resets'].values())}, rejected {bad}, ignored {ignored}, "
                 f"bad frames {fc.bad_crc}, garbage {fc.skipped_bytes} bytes")
         if fc.garbage_datagrams:
@@ -264,6 +267,8 @@ class Daemon:
                      f"unsigned {k.unsigned_rejected}")
         if self.link.reconnects:
             text += f", reconnects {self.link.reconnects}"
+        if self.link.frames_dropped:
+            text += f", output frames dropped {self.link.frames_dropped} (peer not reading)"
         lat = self.latency_ms()
         if lat is not None:
             text += f"; latency p50 {lat[0]:.2f} ms, p99 {lat[1]:.2f} ms"
@@ -296,9 +301,7 @@ class Daemon:
         next_notify = now + min(STATUS_NOTIFY_S, status_interval)
         next_log = now + status_interval
         next_request = now + STATUS_NOTIFY_S + 0.5  # after the first rate measurement
-        self._imu_rate = self._out_rate = 0.0
-        self._imu_rate_whole = False  # _imu_rate measured over a window of steady input
-        rate_t, rate_imu, rate_out = now, 0, 0
+        self._rates = StreamRates(now)
         link = self.link
         wake = self._wake_r
         self.notifier.ready(self.status_text())
@@ -356,7 +359,7 @@ class Daemon:
             if now >= next_request:
                 self._request_streams()
                 self._request_origin()
-                next_request = now + (REQUEST_EVERY_S if self._imu_rate_whole
+                next_request = now + (REQUEST_EVERY_S if self._rates.steady
                                       else STATUS_NOTIFY_S)  # soon, from a whole window
             if now >= next_wd:
                 self.notifier.watchdog()
@@ -365,16 +368,7 @@ class Daemon:
                 self.predlog.maybe_flush(now)
             if now >= next_notify or now >= next_log:
                 c = self.engine
-                imu = c.imu_samples_used
-                out = c.predictions
-                dt = now - rate_t
-                if dt >= 1.0:  # the status and the log line can fall in one pass's time
-                    # a window in which the stream began (or the counters restarted, at a
-                    # reload) does not tell its rate: no stream request from it
-                    self._imu_rate_whole = (rate_imu > 0 and imu >= rate_imu) or imu == 0
-                    self._imu_rate = (imu - rate_imu) / dt if imu >= rate_imu else 0.0
-                    self._out_rate = (out - rate_out) / dt if out >= rate_out else 0.0
-                    rate_t, rate_imu, rate_out = now, imu, out
+                self._rates.update(now, c.imu_samples_used, c.predictions)
                 text = self.status_text()
                 if now >= next_notify:
                     self.notifier.status(text)
@@ -451,8 +445,9 @@ class Daemon:
         v = self.config.values
         hb = self.engine.vehicle_heartbeat
         rate = float(v["imu"]["rate_hz"])
-        if not v["link"]["request_streams"] or hb is None or not self._imu_rate_whole \
-                or self._imu_rate >= 0.9 * rate:
+        rates = self._rates
+        if not v["link"]["request_streams"] or hb is None or not rates.steady \
+                or rates.imu_hz >= 0.9 * rate:
             return
         from companion.link.decode import (
             MSG_ATTITUDE,
@@ -462,7 +457,7 @@ class Daemon:
 
         if not self._requested:
             log.info("HIGHRES_IMU at %.1f Hz: asking the autopilot for %g Hz IMU and %g Hz "
-                     "attitude/position", self._imu_rate, rate, v["link"]["state_rate_hz"])
+                     "attitude/position", rates.imu_hz, rate, v["link"]["state_rate_hz"])
         self._requested += 1
         sysid, compid = v["vehicle"]["system_id"], v["vehicle"]["component_id"]
         enc = self.engine.encoder
