@@ -45,7 +45,9 @@ link:
   # interpolation at t0 nor the output ticks. true/false. Default true.
   regularise_imu_clock: true
   # Phase gain of that loop per sample (its frequency gain follows): smaller
-  # filters more jitter and follows clock drift more slowly. (0, 1). Default 0.01.
+  # filters more jitter and follows clock drift more slowly (its memory is about
+  # 1/alpha samples; below 1e-4, 50 s at 200 Hz, its start-up gains alone take a
+  # moment to compute). [0.0001, 1). Default 0.01.
   clock_alpha: 0.01
   # How often the daemon logs its counters (its sd_notify STATUS, which
   # `systemctl status` shows, is renewed every 2 s or this, if shorter). [0.1, 3600] s.
@@ -99,13 +101,22 @@ imu:
 smoother:
   # Signal smoother and derivative estimator (paper Sec. II). Accelerometers use
   # an integrator chain of order m = 2, gyros m = 3 (Eqs. 13-15).
-  # Accelerometer white-noise standard deviation sigma_v, m/s^2. (0, 10]. Default 0.0981 (0.01 g).
+  # Accelerometer white-noise standard deviation sigma_v, m/s^2. [1.0e-5, 10] (1 ug and
+  # more: no accelerometer is quieter per sample). Default 0.0981 (0.01 g).
   accel_noise_mps2: 0.0981
-  # Gyro white-noise standard deviation sigma_v, rad/s. (0, 1]. Default 0.001745 (0.1 deg/s).
+  # Gyro white-noise standard deviation sigma_v, rad/s. [1.0e-7, 1] (0.02 deg/h and more:
+  # no gyro is quieter per sample). Default 0.001745 (0.1 deg/s).
   gyro_noise_radps: 0.001745
   # Process-noise spectral density q of the (m+1)-th derivative (the paper's
   # sigma_w), from `companion tune`. Accelerometer in (m/s^2)^2 / s^5, gyro in
-  # (rad/s)^2 / s^7. (0, 1e15].
+  # (rad/s)^2 / s^7. (0, 1e15], and with the noise sigma_v and T = 1/imu.rate_hz it sets
+  # the filter's bandwidth w = (q / (sigma_v^2 T))^(1/(2m+2)) rad/s, which must lie
+  # between a memory 1/(w sin(pi/(2m+2))) of at most 200 samples and 1 s (the bound of
+  # lag_samples; below, the lag rule, the settling and the gain tables grow without
+  # bound) and the Nyquist frequency pi/T (above, nothing is smoothed and the gains
+  # lose their precision). With the default noise at 200 Hz: accel_q within
+  # [0.00308, 2.96e12], gyro_q within [3.31e-5, 3.70e14]; check-config says the range
+  # for a config's own noise and rate.
   accel_q: 201200.0
   gyro_q: 184500.0
   # Smoother lag L in samples; null takes L = int(1/|ln lambda_max|) of the gyro
@@ -171,12 +182,16 @@ gpws:
   # (5 m at 14 s, 12 m at 22 s). [0, 10] m/s^2. Default 0.05.
   buffer_growth_mps2: 0.05
   # Caution look-ahead in steady flight / in transients. [0.5, 300] s. Defaults 22 and 15.
+  # The predicted path reaches the longest of these and escape_search_s +
+  # reaction_delay_s, in steps of path_dt_s: at most 1250 steps (its time and memory per
+  # output grow with their square: 1250 steps are about 50 MB and a few ms).
   caution_lookahead_steady_s: 22.0
   caution_lookahead_transient_s: 15.0
   # Warning look-ahead, at most the caution one. [0.5, 300] s. Defaults 15 and 12.
   warning_lookahead_steady_s: 15.0
   warning_lookahead_transient_s: 12.0
-  # Time step of the predicted path and of the escape paths. [0.01, 2] s. Default 0.25.
+  # Time step of the predicted path and of the escape paths. [0.01, 2] s, and at least
+  # the path's length / 1250 (above). Default 0.25.
   path_dt_s: 0.25
   # Pilot/autopilot delay before an escape starts. [0, 10] s. Default 1.
   reaction_delay_s: 1.0
@@ -192,7 +207,10 @@ gpws:
   escape_climb_deg: 20.0
   # Each escape is checked this long after it starts. [0.5, 120] s. Default 10.
   escape_duration_s: 10.0
-  # Latest escape start delay searched, and its step. [0, 300] s, default 15; [0.05, 10] s, default 1.
+  # Latest escape start delay searched, and its step. [0, 300] s, default 15; [0.05, 10] s,
+  # default 1. The search's start delays (escape_search_s / escape_delay_step_s + 1) times
+  # the escape's steps (escape_duration_s / path_dt_s) must be at most 20000 (each costs
+  # ~640 bytes while it runs; the defaults 16 x 40 = 640).
   escape_search_s: 15.0
   escape_delay_step_s: 1.0
   # WARNING when the last escape is this close or gone. [0, 60] s. Default 2.

@@ -25,6 +25,14 @@ from companion.params import ConeParams, PipelineParams, PredictionParams, Smoot
 
 SCHEMA_VERSION = 1
 MAX_HORIZONS = 5  # TRAJECTORY_REPRESENTATION_WAYPOINTS carries 5 points
+MAX_CONFIG_BYTES = 1 << 20  # a config is a few KB; more is the wrong file (or /dev/zero)
+MAX_LAG_SAMPLES = 200  # smoother.lag_samples, and the lag rule's L that q and sigma_v give
+# Points of the ground-proximity grids: the predicted path's steps (time and memory per
+# output grow with their square: 1250, the longest path the keys allow, 300 s of search
+# and 10 s of reaction delay, at the default 0.25 s, is ~50 MB and a few ms) and the
+# escape search's start delays x steps (~640 bytes each while it runs)
+MAX_PATH_STEPS = 1250
+MAX_ESCAPE_POINTS = 20000
 
 
 class ConfigError(ValueError):
@@ -82,7 +90,7 @@ SCHEMA: dict[str, dict[str, Field] | Field] = {
         "max_gap_s": _f(0, 10, "s", lo_open=True),
         "max_jitter_s": _f(0, 0.1, "s"),
         "regularise_imu_clock": Field("bool"),
-        "clock_alpha": _f(0, 1, lo_open=True, hi_open=True),
+        "clock_alpha": _f(1e-4, 1, hi_open=True),
         "status_interval_s": _f(0.1, 3600, "s"),
         "request_streams": Field("bool"),
         "state_rate_hz": _f(1, 200, "Hz"),
@@ -101,11 +109,11 @@ SCHEMA: dict[str, dict[str, Field] | Field] = {
         "max_gyro_radps": _f(1, 100, "rad/s"),
     },
     "smoother": {
-        "accel_noise_mps2": _f(0, 10, "m/s^2", lo_open=True),
-        "gyro_noise_radps": _f(0, 1, "rad/s", lo_open=True),
+        "accel_noise_mps2": _f(1e-5, 10, "m/s^2"),
+        "gyro_noise_radps": _f(1e-7, 1, "rad/s"),
         "accel_q": _f(0, 1e15, lo_open=True),
         "gyro_q": _f(0, 1e15, lo_open=True),
-        "lag_samples": _i(0, 200, nullable=True),
+        "lag_samples": _i(0, MAX_LAG_SAMPLES, nullable=True),
     },
     "prediction": {
         "horizons_s": Field("floats", 0, 60, "s", lo_open=True, length=(1, MAX_HORIZONS)),
@@ -458,7 +466,77 @@ def _cross_checks(v: dict, name: str, url_name: str | None = None,
     if ok("smoother.lag_samples", "imu.rate_hz") and lag is not None and lag / imu_hz > 1.0:
         err("smoother.lag_samples", f"must be at most 1 s of samples ({int(imu_hz)}), "
             f"got {lag}")
+    sm = v["smoother"]
+    for q_key, noise_key, m in (("accel_q", "accel_noise_mps2", 2),
+                                ("gyro_q", "gyro_noise_radps", 3)):
+        if not ok(f"smoother.{q_key}", f"smoother.{noise_key}", "imu.rate_hz"):
+            continue
+        q_lo, q_hi = smoother_q_range(sm[noise_key], imu_hz, m)
+        if not q_lo <= sm[q_key] <= q_hi:
+            err(f"smoother.{q_key}", f"must be within [{q_lo:.4g}, {q_hi:.4g}] with "
+                f"smoother.{noise_key} {_fmt(sm[noise_key])} and imu.rate_hz {_fmt(imu_hz)} "
+                f"(a filter memory of at most {MAX_LAG_SAMPLES} samples and 1 s, as "
+                f"smoother.lag_samples, and a bandwidth up to imu.rate_hz / 2), "
+                f"got {_fmt(sm[q_key])}")
+    path_keys = ("gpws.caution_lookahead_steady_s", "gpws.caution_lookahead_transient_s",
+                 "gpws.escape_search_s", "gpws.reaction_delay_s", "gpws.path_dt_s")
+    escape_ok = ok("gpws.escape_search_s", "gpws.escape_delay_step_s",
+                   "gpws.escape_duration_s", "gpws.path_dt_s")
+    if ok(*path_keys):
+        steps = gpws_path_steps(g)
+        if steps > MAX_PATH_STEPS:
+            horizon = max(g["caution_lookahead_steady_s"], g["caution_lookahead_transient_s"],
+                          g["escape_search_s"] + g["reaction_delay_s"])
+            err("gpws.path_dt_s", f"must be at least {horizon / MAX_PATH_STEPS:.4g} s: the "
+                f"predicted path of {_fmt(horizon)} s (the longest of gpws.caution_lookahead_*"
+                f"_s and gpws.escape_search_s + reaction_delay_s) may have at most "
+                f"{MAX_PATH_STEPS} steps, got {_fmt(g['path_dt_s'])} ({steps} steps)")
+    if escape_ok:
+        points = gpws_escape_points(g)
+        if points > MAX_ESCAPE_POINTS:
+            err("gpws.escape_delay_step_s", f"must be larger with gpws.escape_search_s "
+                f"{_fmt(g['escape_search_s'])} s, escape_duration_s "
+                f"{_fmt(g['escape_duration_s'])} s and path_dt_s {_fmt(g['path_dt_s'])} s: "
+                f"the escape search's start delays x steps may be at most "
+                f"{MAX_ESCAPE_POINTS}, got {_fmt(g['escape_delay_step_s'])} ({points})")
     return errors
+
+
+def smoother_q_range(sigma_v: float, imu_rate_hz: float, order_m: int) -> tuple[float, float]:
+    """The process noise q (the paper's sigma_w) allowed with the sensor noise ``sigma_v``
+    at ``imu_rate_hz`` for the integrator chain of order m.
+
+    The chain's steady-state Kalman filter has the poles of a Butterworth filter of
+    radius w_c = (q / (sigma_v^2 T))^(1/(2m+2)) rad/s, the slowest with the real part
+    w_c sin(pi / (2m+2)): its memory 1 / (w_c sin(pi / (2m+2))) is the paper's lag rule
+    L = int(1/|ln lambda_max|) in samples (to the sample). Lower bound: that memory at
+    most MAX_LAG_SAMPLES samples and 1 s, what smoother.lag_samples allows; below, L, the
+    settling time and the gain tables grow without bound (a gyro_q of 1e-20 at the
+    default noise: 4 s; 1e-40: 100 GiB of gains; 1e-300: a singular Riccati solve).
+    Upper bound: w_c at the Nyquist frequency pi / T; beyond, nothing is smoothed and
+    the smoothed covariances lose their precision (a math domain error once
+    q T^(2m+1) / sigma_v^2 reaches ~1e17)."""
+    T = 1.0 / float(imu_rate_hz)
+    memory_s = min(1.0, MAX_LAG_SAMPLES * T)
+    n = 2 * order_m + 2
+    s2t = float(sigma_v) ** 2 * T
+    w_lo = 1.0 / (memory_s * math.sin(math.pi / n))
+    return w_lo ** n * s2t, (math.pi / T) ** n * s2t
+
+
+def gpws_path_steps(g: Mapping[str, Any]) -> int:
+    """Steps of the predicted path the ground-proximity check looks along (as
+    ``companion.terrain.gpws.path_time_grid`` makes it) for the ``gpws`` section ``g``."""
+    horizon = max(g["caution_lookahead_steady_s"], g["caution_lookahead_transient_s"],
+                  g["escape_search_s"] + g["reaction_delay_s"])
+    return math.ceil(horizon / g["path_dt_s"] - 1e-9)
+
+
+def gpws_escape_points(g: Mapping[str, Any]) -> int:
+    """Escape start delays x time steps of the widest escape search (as
+    ``companion.terrain.gpws._escape_search`` makes it) for the ``gpws`` section ``g``."""
+    starts = math.floor(g["escape_search_s"] / g["escape_delay_step_s"] + 1e-9) + 1
+    return starts * max(math.ceil(g["escape_duration_s"] / g["path_dt_s"]), 1)
 
 
 @dataclass(frozen=True)

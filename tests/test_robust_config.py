@@ -1,0 +1,139 @@
+"""Configs the validator used to accept and the service could not live with: values that
+hang, exhaust memory or crash the build; files that never end; a FIFO as the prediction
+log; signals during start-up. Each is refused (exit 2, the key named, no traceback) or
+survived, by the real command line in a subprocess."""
+
+from __future__ import annotations
+
+import resource
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from robust_helpers import free_port
+
+from companion.service.config import (
+    MAX_ESCAPE_POINTS,
+    MAX_LAG_SAMPLES,
+    MAX_PATH_STEPS,
+    ConfigError,
+    default_text,
+    gpws_escape_points,
+    gpws_path_steps,
+    load_config,
+    smoother_q_range,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMEOUT_S = 120  # a hang shows as this, never as a pass
+
+
+def _cli(*args: str, limit_memory: bool = False) -> subprocess.CompletedProcess:
+    def cap() -> None:  # what a runaway read could take, so it fails instead of the VM
+        resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+
+    try:
+        return subprocess.run([sys.executable, "-m", "companion.service.cli", *args],
+                              capture_output=True, text=True, timeout=TIMEOUT_S,
+                              preexec_fn=cap if limit_memory else None)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"companion {' '.join(args)}: still running after {TIMEOUT_S} s")
+
+
+def _udpin() -> str:
+    return f"udpin:127.0.0.1:{free_port()}"
+
+
+# (YAML, the key the error must name): each was accepted and hung, exhausted memory or
+# crashed run and replay
+BUILD_BREAKERS = [
+    ("link: {clock_alpha: 1.0e-300}", "link.clock_alpha"),
+    ("link: {clock_alpha: 1.0e-8}", "link.clock_alpha"),
+    ("smoother: {accel_noise_mps2: 1.0e-300}", "smoother.accel_noise_mps2"),
+    ("smoother: {accel_noise_mps2: 1.0e-20}", "smoother.accel_noise_mps2"),
+    ("smoother: {gyro_noise_radps: 1.0e-40}", "smoother.gyro_noise_radps"),
+    ("smoother: {accel_q: 1.0e-300}", "smoother.accel_q"),
+    ("smoother: {gyro_q: 1.0e-300}", "smoother.gyro_q"),
+    ("smoother: {gyro_q: 1.0e-40}", "smoother.gyro_q"),
+    ("gpws: {path_dt_s: 0.05, caution_lookahead_steady_s: 300, "
+     "caution_lookahead_transient_s: 300}", "gpws.path_dt_s"),
+    ("gpws: {path_dt_s: 0.01, caution_lookahead_steady_s: 300, "
+     "caution_lookahead_transient_s: 300}", "gpws.path_dt_s"),
+    ("gpws: {escape_search_s: 300, escape_delay_step_s: 0.05, escape_duration_s: 120}",
+     "gpws.escape_delay_step_s"),
+]
+
+
+@pytest.mark.parametrize(("text", "key"), BUILD_BREAKERS, ids=[k for _, k in BUILD_BREAKERS])
+def test_values_that_hang_or_break_the_build_are_refused_by_every_command(
+        tmp_path: Path, text: str, key: str) -> None:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"schema_version: 1\n{text}\n")
+    for command in (["check-config", "--quiet", str(cfg)],
+                    ["run", "--config", str(cfg), "--link", _udpin()],
+                    ["replay", str(tmp_path / "none.tlog"), "--config", str(cfg),
+                     "--predictions", str(tmp_path / "p.jsonl")]):
+        proc = _cli(*command, limit_memory=True)
+        assert proc.returncode == 2, (command[0], proc.stderr[-2000:])
+        assert "Traceback" not in proc.stderr, command[0]
+        assert f"{cfg}: {key}: must be" in proc.stderr, (command[0], proc.stderr)
+
+
+@pytest.mark.parametrize("rate_hz", [20.0, 200.0, 2000.0])
+def test_the_smoother_builds_across_its_allowed_q_and_not_beyond(rate_hz: float) -> None:
+    """At either end of the q range, for the extreme noise levels, the smoother builds
+    with a lag rule within what smoother.lag_samples allows; a little beyond, refused."""
+    from companion.pipeline import Pipeline
+
+    for accel, gyro in ((1e-5, 1e-7), (10.0, 1.0)):
+        (a_lo, a_hi), (g_lo, g_hi) = smoother_q_range(accel, rate_hz, 2), \
+            smoother_q_range(gyro, rate_hz, 3)
+        top = (min(a_hi * 0.999, 1e15), min(g_hi * 0.999, 1e15))  # 1e15: the key's own
+        for qa, qg in ((a_lo * 1.001, g_lo * 1.001), top):
+            sm = {"accel_noise_mps2": accel, "gyro_noise_radps": gyro, "accel_q": qa,
+                  "gyro_q": qg}
+            config = load_config(text=yaml.safe_dump({"schema_version": 1, "imu": {
+                "rate_hz": rate_hz}, "smoother": sm}))
+            p = Pipeline(config.pipeline_params())
+            assert p.lag_samples <= min(MAX_LAG_SAMPLES, rate_hz), (accel, gyro, qa, qg)
+        for q_key, q in (("accel_q", a_lo * 0.99), ("gyro_q", g_lo * 0.99),
+                         ("gyro_q", g_hi * 1.01)):
+            text = yaml.safe_dump({"schema_version": 1, "imu": {"rate_hz": rate_hz},
+                                   "smoother": {"accel_noise_mps2": accel,
+                                                "gyro_noise_radps": gyro, q_key: q}})
+            with pytest.raises(ConfigError, match=f"smoother.{q_key}: must be within"):
+                load_config(text=text)
+
+
+def test_the_ground_proximity_grids_are_bounded_and_the_shipped_configs_fit() -> None:
+    for name in ("companion.yaml", "f16.yaml", "uav.yaml"):
+        g = load_config(ROOT / "config" / name)["gpws"]
+        assert gpws_path_steps(g) <= MAX_PATH_STEPS and \
+            gpws_escape_points(g) <= MAX_ESCAPE_POINTS, name
+    # every gpws key alone at its documented extreme is still accepted
+    for key, value in (("caution_lookahead_steady_s", 300.0), ("escape_search_s", 300.0),
+                       ("escape_duration_s", 120.0), ("escape_delay_step_s", 0.05),
+                       ("path_dt_s", 2.0), ("reaction_delay_s", 10.0)):
+        load_config(text=f"schema_version: 1\ngpws: {{{key}: {value}}}\n")
+    errors = _errors("gpws: {path_dt_s: 0.2, caution_lookahead_steady_s: 300}\n"
+                     "smoother: {gyro_q: 1.0e-300}\n")
+    assert [e.split(": ")[1] for e in errors] == ["smoother.gyro_q", "gpws.path_dt_s"]
+
+
+def _errors(text: str) -> list[str]:
+    with pytest.raises(ConfigError) as info:
+        load_config(text="schema_version: 1\n" + text)
+    return info.value.errors
+
+
+def test_the_documentation_gives_the_new_bounds() -> None:
+    text = default_text()
+    for line in ("[0.0001, 1). Default 0.01.", "[1.0e-5, 10] (1 ug",
+                 "[1.0e-7, 1] (0.02 deg/h", "at most 1250 steps", "must be at most 20000",
+                 "of at most 200 samples and 1 s"):
+        assert line in text, line
+    assert (MAX_PATH_STEPS, MAX_ESCAPE_POINTS, MAX_LAG_SAMPLES) == (1250, 20000, 200)
+    lo, hi = smoother_q_range(0.0981, 200.0, 2)
+    assert f"accel_q within\n  # [{lo:.3g}, {hi:.3g}]".replace("e+", "e") in text
