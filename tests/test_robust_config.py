@@ -8,6 +8,7 @@ from __future__ import annotations
 import resource
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -137,3 +138,32 @@ def test_the_documentation_gives_the_new_bounds() -> None:
     assert (MAX_PATH_STEPS, MAX_ESCAPE_POINTS, MAX_LAG_SAMPLES) == (1250, 20000, 200)
     lo, hi = smoother_q_range(0.0981, 200.0, 2)
     assert f"accel_q within\n  # [{lo:.3g}, {hi:.3g}]".replace("e+", "e") in text
+
+
+_RELAXED = textwrap.dedent("""
+    import math, sys
+    from companion.service import config
+    # the validator of before: no bound beyond > 0, no check between the smoother's keys
+    config.SCHEMA["smoother"]["accel_noise_mps2"] = config.Field(
+        "float", 0, 10, "m/s^2", lo_open=True)
+    config.smoother_q_range = lambda *_: (0.0, math.inf)
+    from companion.service.cli import main
+    sys.exit(main(sys.argv[1:]))
+""")
+
+
+def test_a_config_that_passes_the_keys_but_not_the_build_is_a_config_error(
+        tmp_path: Path) -> None:
+    """Defence in depth: with the smoother's bounds taken away, check-config and run
+    build the core and report its numeric failure as a config error, exit 2."""
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("schema_version: 1\nsmoother: {accel_noise_mps2: 1.0e-300}\n")
+    for command in (["check-config", "--quiet", str(cfg)],
+                    ["run", "--config", str(cfg), "--link", _udpin()]):
+        proc = subprocess.run([sys.executable, "-c", _RELAXED, *command],
+                              capture_output=True, text=True, timeout=TIMEOUT_S)
+        assert proc.returncode == 2, (command[0], proc.stderr[-2000:])
+        assert "Traceback" not in proc.stderr, command[0]
+        assert f"{cfg}: smoother: cannot be built from" in proc.stderr, proc.stderr
+        assert "smoother.accel_noise_mps2 1e-300" in proc.stderr
+        assert "ZeroDivisionError" in proc.stderr

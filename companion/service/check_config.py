@@ -2,7 +2,8 @@
 
 Beyond the keys, the files the config names are opened as ``run`` opens them: the
 terrain (a missing or damaged DEM) and the signing key (config.py's cross-checks); the
-prediction log's path is checked without creating it."""
+prediction log's path is checked without creating it; and the numeric core is built as
+``run`` builds it (``companion.service.buildcheck``), over flat ground."""
 
 from __future__ import annotations
 
@@ -56,7 +57,9 @@ def main(args: argparse.Namespace) -> int:
             errors = errors + _file_errors(Config(exc.partial, str(args.config)),
                                            exc.bad_keys)
         return _report(errors)
-    errors = _file_errors(config)
+    from companion.service.buildcheck import build_errors
+
+    errors = _file_errors(config) + build_errors(config)
     if errors:
         return _report(errors)
     print(f"{config.source}: OK")

@@ -558,6 +558,7 @@ def main(args: argparse.Namespace) -> int:
     setup_logging(config["logging"]["level"])
     from companion.link.connection import LinkError
     from companion.link.signing import SigningKeyError
+    from companion.service.buildcheck import BUILD_ERRORS, failure_lines
     from companion.service.terrain_files import TerrainFileError
 
     try:
@@ -568,6 +569,10 @@ def main(args: argparse.Namespace) -> int:
     except OSError as exc:
         log.error("%s", exc)
         return 1
+    except BUILD_ERRORS as exc:  # what the validator let through and the core cannot build
+        for line in failure_lines(config, exc):
+            print(line, file=sys.stderr)
+        return 2
     daemon.install_signals()
     gc.collect()
     gc.freeze()  # the start-up objects never need collecting: shorter GC pauses
