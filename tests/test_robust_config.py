@@ -5,6 +5,7 @@ survived, by the real command line in a subprocess."""
 
 from __future__ import annotations
 
+import os
 import resource
 import subprocess
 import sys
@@ -167,3 +168,31 @@ def test_a_config_that_passes_the_keys_but_not_the_build_is_a_config_error(
         assert f"{cfg}: smoother: cannot be built from" in proc.stderr, proc.stderr
         assert "smoother.accel_noise_mps2 1e-300" in proc.stderr
         assert "ZeroDivisionError" in proc.stderr
+
+
+def test_a_fifo_as_the_prediction_log_is_refused_not_waited_on(tmp_path: Path) -> None:
+    fifo = tmp_path / "p.jsonl"
+    os.mkfifo(fifo)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"schema_version: 1\noutput: {{predictions_path: {fifo}}}\n")
+    want = f"output.predictions_path: {fifo}: cannot open the prediction log " \
+           "(is not a regular file)"
+    proc = _cli("check-config", "--quiet", str(cfg))
+    assert proc.returncode == 2 and want in proc.stderr, proc.stderr
+    proc = _cli("run", "--config", str(cfg), "--link", _udpin())
+    assert proc.returncode == 2, proc.stderr
+    assert want in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_run_says_what_check_config_says_of_a_file_where_a_directory_must_be(
+        tmp_path: Path) -> None:
+    (tmp_path / "f16.yaml").write_text("schema_version: 1\n")
+    path = tmp_path / "f16.yaml" / "x.jsonl"
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"schema_version: 1\noutput: {{predictions_path: {path}}}\n")
+    want = f"output.predictions_path: {path}: cannot open the prediction log " \
+           f"({tmp_path / 'f16.yaml'} is not a directory)"
+    proc = _cli("check-config", "--quiet", str(cfg))
+    assert proc.returncode == 2 and want in proc.stderr, proc.stderr
+    proc = _cli("run", "--link", _udpin(), "--predictions", str(path))
+    assert proc.returncode == 2 and want in proc.stderr, proc.stderr

@@ -26,6 +26,7 @@ import json
 import logging
 import math
 import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -185,8 +186,9 @@ def open_problem(path: str | Path) -> str | None:
     (for ``check-config``), or None. Permissions are those of the calling user, which
     may not be the service's."""
     p = Path(path)
-    if p.is_dir():
-        return "is a directory"
+    problem = _kind_problem(p)
+    if problem:
+        return problem
     if p.exists():
         return None if os.access(p, os.W_OK) else "not writable"
     parent = p.parent
@@ -196,6 +198,28 @@ def open_problem(path: str | Path) -> str | None:
         return f"{parent} is not a directory"
     if not os.access(parent, os.W_OK | os.X_OK):
         return f"cannot create files in {parent}"
+    return None
+
+
+def _kind_problem(p: Path) -> str | None:
+    """What makes ``p`` unusable as a log whatever the permissions: a directory, a file
+    that is not a regular one (a FIFO blocks the writer until someone reads, a device is
+    no log and cannot be rotated), or a file where a directory of its path must be."""
+    try:
+        st = p.stat()
+    except NotADirectoryError:
+        parent = p.parent
+        while parent != parent.parent and not parent.is_dir():
+            if parent.exists():
+                return f"{parent} is not a directory"
+            parent = parent.parent
+        return None
+    except OSError:
+        return None  # not there (yet): made at open, or the open says why not
+    if stat.S_ISDIR(st.st_mode):
+        return "is a directory"
+    if not stat.S_ISREG(st.st_mode):
+        return "is not a regular file"
     return None
 
 
@@ -225,10 +249,28 @@ class PredictionLog:
         self._pending: list[bytes] = []
         self._pending_bytes = 0
         self._last_flush_s: float | None = None
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        mode = os.O_APPEND if append else os.O_TRUNC
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | mode, 0o644)
+        self._fd = -1
+        self._fd = self._open(os.O_APPEND if append else os.O_TRUNC)
         self._size = os.fstat(self._fd).st_size
+
+    def _open(self, mode: int) -> int:
+        """The log file opened for writing (made with its directories if need be); an
+        OSError whose ``strerror`` says what ``open_problem`` says, for a path that is not
+        a regular file or has a file for a directory. Opened non-blocking, so that a FIFO
+        made there meanwhile is refused here too instead of blocking until a reader."""
+        problem = _kind_problem(self.path)
+        if problem:
+            raise OSError(errno.EINVAL, problem, str(self.path))
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK | mode, 0o644)
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise OSError(errno.EINVAL, "is not a regular file", str(self.path))
+            os.set_blocking(fd, True)
+        except BaseException:
+            os.close(fd)
+            raise
+        return fd
 
     def write(self, pred: Prediction) -> None:
         line = prediction_line(pred, log_cones=self.log_cones)
