@@ -196,3 +196,23 @@ def test_run_says_what_check_config_says_of_a_file_where_a_directory_must_be(
     assert proc.returncode == 2 and want in proc.stderr, proc.stderr
     proc = _cli("run", "--link", _udpin(), "--predictions", str(path))
     assert proc.returncode == 2 and want in proc.stderr, proc.stderr
+
+
+def test_a_config_file_that_never_ends_or_is_huge_is_refused(tmp_path: Path) -> None:
+    proc = _cli("check-config", "/dev/zero", limit_memory=True)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert proc.stderr.splitlines()[0] == \
+        "/dev/zero: cannot read: larger than 1 MiB (a config is a few KB; is it the right file?)"
+    big = tmp_path / "big.yaml"
+    big.write_text("schema_version: 1\n" + "# padding\n" * 120_000)  # 1.2 MB of comments
+    proc = _cli("check-config", "--quiet", str(big))
+    assert proc.returncode == 2 and f"{big}: cannot read: larger than 1 MiB" in proc.stderr
+
+
+def test_tune_refuses_to_write_into_a_device(tmp_path: Path) -> None:
+    link = tmp_path / "c.yaml"
+    link.symlink_to("/dev/full")
+    proc = _cli("tune", "--periods", "2", "--write", str(link), limit_memory=True)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert f"companion tune: error: {link}: is not a regular file" in proc.stderr
+    assert "Traceback" not in proc.stderr

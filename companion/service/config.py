@@ -11,6 +11,7 @@ command-line entry points print them and exit with status 2, without a traceback
 from __future__ import annotations
 
 import difflib
+import errno
 import importlib.resources
 import itertools
 import math
@@ -336,6 +337,18 @@ def _read_yaml(text: str, name: str) -> tuple[dict | None, list[str]]:
     return data, []
 
 
+def read_config_bytes(path: str | Path, limit: int = MAX_CONFIG_BYTES) -> bytes:
+    """The bytes of the file at ``path``, read up to ``limit``: a FIFO or a device is read
+    as far as that too (``/dev/zero`` never ends). Raises OSError, with ``strerror``
+    saying so when the file holds more than ``limit`` bytes."""
+    with open(path, "rb") as fh:
+        data = fh.read(limit + 1)
+    if len(data) > limit:
+        raise OSError(errno.EFBIG, f"larger than {limit / (1 << 20):g} MiB (a config is a few KB; "
+                                   "is it the right file?)", str(path))
+    return data
+
+
 def default_text() -> str:
     """The embedded default config (the documented sample)."""
     return importlib.resources.files("companion").joinpath("data/companion.yaml").read_text()
@@ -633,7 +646,7 @@ def load_config(path: str | Path | None = None, *, text: str | None = None,
         name = str(path) if path is not None else "<config>"
         if text is None:
             try:
-                text = Path(path).read_text(encoding="utf-8")
+                text = read_config_bytes(path).decode("utf-8")
             except OSError as exc:
                 raise ConfigError([f"{name}: cannot read: {exc.strerror or exc}"]) from None
             except UnicodeDecodeError as exc:

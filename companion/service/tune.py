@@ -16,6 +16,7 @@ import argparse
 import math
 import os
 import re
+import stat
 import sys
 import tempfile
 from pathlib import Path
@@ -128,9 +129,14 @@ def write_q(path: str, accel_q: str, gyro_q: str) -> list[tuple[int, str | None,
     change; raises UsageError when the file cannot be read or written, a key is there
     more than once, or the result would not read back as those values (a flow-style
     ``smoother: {...}``, say)."""
+    from companion.service.config import read_config_bytes
+
     p = Path(path)
     try:
-        text = p.read_text()
+        if not stat.S_ISREG(os.stat(p).st_mode):  # a device never ends, nor can be replaced
+            raise UsageError(f"{path}: is not a regular file (--write rewrites a config "
+                             "file in place)")
+        text = read_config_bytes(p).decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise UsageError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") \
             from None
