@@ -357,3 +357,9 @@ def test_run_refuses_a_prediction_log_it_cannot_open_with_exit_2(tmp_path: Path)
     assert "Traceback" not in proc.stderr
     assert "output.predictions_path" in proc.stderr and "cannot open the prediction log" \
         in proc.stderr
+
+
+def test_a_null_or_boolean_key_is_shown_as_written_without_a_misleading_hint() -> None:
+    errors = _errors("schema_version: 1\nnull: {}\ntrue: 1\nsmoother: {null: 1}\n")
+    assert errors == ["<config>: null: unknown section", "<config>: true: unknown section",
+                      "<config>: smoother.null: unknown key"]

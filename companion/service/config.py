@@ -278,6 +278,16 @@ def _expected(spec: Field) -> str:
             "floats": "a list of numbers"}[spec.kind]
 
 
+def _key_text(key: Any) -> str:
+    """A mapping key as the file wrote it: YAML reads ``null:``, ``true:`` or ``1:`` as
+    None, True, 1, which Python would print as None, True, 1."""
+    if isinstance(key, str):
+        return key
+    if key is None or isinstance(key, bool):
+        return {None: "null", True: "true", False: "false"}[key]
+    return str(key)
+
+
 def _did_you_mean(word: str, options) -> str:
     close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
@@ -303,10 +313,10 @@ class _StrictLoader(yaml.SafeLoader):
             except TypeError:  # an unhashable key: the base class reports it
                 break
             if repeated:
-                self.duplicates.append((".".join([*self._path, str(key)]),
+                self.duplicates.append((".".join([*self._path, _key_text(key)]),
                                         key_node.start_mark.line + 1))
             if isinstance(value_node, yaml.MappingNode):
-                self._path.append(str(key))
+                self._path.append(_key_text(key))
                 try:
                     self.construct_object(value_node, deep=True)  # here, under its key
                 finally:
@@ -363,8 +373,8 @@ def _merge_and_check(base: dict, user: Mapping, name: str,
         bad = set()
     for section, value in user.items():
         if section not in SCHEMA:
-            hint = _did_you_mean(str(section), SCHEMA)
-            errors.append(f"{name}: {section}: unknown section{hint}")
+            hint = _did_you_mean(section, SCHEMA) if isinstance(section, str) else ""
+            errors.append(f"{name}: {_key_text(section)}: unknown section{hint}")
             continue
         spec = SCHEMA[section]
         if isinstance(spec, Field):
@@ -384,16 +394,17 @@ def _merge_and_check(base: dict, user: Mapping, name: str,
             continue
         for key, v in value.items():
             if key not in spec:
-                close = difflib.get_close_matches(str(key), list(spec), n=1, cutoff=0.6)
+                close = difflib.get_close_matches(key, list(spec), n=1, cutoff=0.6) \
+                    if isinstance(key, str) else []
                 if not close:  # a key put in the wrong section?
                     for other, ospec in SCHEMA.items():
-                        if isinstance(ospec, dict) and key in ospec:
+                        if isinstance(ospec, dict) and isinstance(key, str) and key in ospec:
                             close = [f"{other}.{key}"]
                             break
                 else:
                     close = [f"{section}.{close[0]}"]
                 hint = f" (did you mean {close[0]}?)" if close else ""
-                errors.append(f"{name}: {section}.{key}: unknown key{hint}")
+                errors.append(f"{name}: {section}.{_key_text(key)}: unknown key{hint}")
                 continue
             msg = _check(spec[key], v)
             if msg:
