@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import resource
+import signal
 import subprocess
 import sys
 import textwrap
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from robust_helpers import free_port
+from robust_helpers import DaemonProc, free_port, write_config
 
 from companion.service.config import (
     MAX_ESCAPE_POINTS,
@@ -216,3 +217,38 @@ def test_tune_refuses_to_write_into_a_device(tmp_path: Path) -> None:
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert f"companion tune: error: {link}: is not a regular file" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def _signing_config(tmp_path: Path) -> Path:
+    key = tmp_path / "signing.key"
+    key.write_bytes(os.urandom(32))
+    key.chmod(0o600)
+    # the daemon logs "MAVLink signing" while it builds, before the pipeline (a good part
+    # of a second): a signal sent on that line lands in the start-up
+    return write_config(tmp_path / "c.yaml", link={"signing_key_file": str(key)})
+
+
+def test_sighup_during_start_up_does_not_kill_the_daemon(tmp_path: Path) -> None:
+    d = DaemonProc(tmp_path, _signing_config(tmp_path), _udpin())
+    try:
+        assert d.wait_for(lambda: d.log_has("MAVLink signing"), 60), d.stderr
+        d.proc.send_signal(signal.SIGHUP)
+        assert d.wait_for(lambda: d.log_has("reload: config"), 60), (d.proc.poll(), d.stderr)
+        assert d.ready() and d.proc.poll() is None
+    finally:
+        rc = d.stop()
+    assert rc == 0, d.stderr
+
+
+def test_sigterm_during_start_up_stops_cleanly(tmp_path: Path) -> None:
+    d = DaemonProc(tmp_path, _signing_config(tmp_path), _udpin())
+    try:
+        assert d.wait_for(lambda: d.log_has("MAVLink signing"), 60), d.stderr
+        d.proc.send_signal(signal.SIGTERM)
+        rc = d.proc.wait(30)
+    finally:
+        d.stop()
+    assert rc == 0, d.stderr
+    assert d.notified(b"STOPPING=1"), d.datagrams
+    assert not any("Traceback" in line for line in d.stderr)
+

@@ -548,6 +548,17 @@ class Daemon:
 
 
 def main(args: argparse.Namespace) -> int:
+    # The signals first: start-up (the config, the terrain, the pipeline, the link) takes
+    # a second or more, and until Daemon.install_signals a SIGHUP would kill the process
+    # and a SIGTERM end it without STOPPING. Until then they only set flags: SIGTERM or
+    # SIGINT stops right after the step under way, a SIGHUP becomes a reload once running.
+    early = {"stop": False, "reload": False}
+
+    def on_early_signal(signum, _frame) -> None:
+        early["reload" if signum == signal.SIGHUP else "stop"] = True
+
+    for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(s, on_early_signal)
     setup_logging("info")
     try:
         config = _load(args.config, args)
@@ -555,6 +566,9 @@ def main(args: argparse.Namespace) -> int:
         for line in exc.errors:
             print(line, file=sys.stderr)
         return 2
+    if early["stop"]:
+        log.info("stopping: signalled during start-up")
+        return 0
     setup_logging(config["logging"]["level"])
     from companion.link.connection import LinkError
     from companion.link.signing import SigningKeyError
@@ -573,7 +587,11 @@ def main(args: argparse.Namespace) -> int:
         for line in failure_lines(config, exc):
             print(line, file=sys.stderr)
         return 2
-    daemon.install_signals()
+    daemon.install_signals()  # from here on the daemon's own flags: take the early ones
+    if early["stop"]:
+        daemon._stop = True  # run() goes straight to its shutdown: STOPPING, log closed
+    if early["reload"]:
+        daemon._reload = True  # the first pass of the main loop reloads
     gc.collect()
     gc.freeze()  # the start-up objects never need collecting: shorter GC pauses
     gc.disable()  # collections run between outputs (Daemon._collect_garbage)
