@@ -183,6 +183,9 @@ def test_a_fifo_as_the_prediction_log_is_refused_not_waited_on(tmp_path: Path) -
     proc = _cli("run", "--config", str(cfg), "--link", _udpin())
     assert proc.returncode == 2, proc.stderr
     assert want in proc.stderr and "Traceback" not in proc.stderr
+    cfg.write_text("schema_version: 1\noutput: {predictions_path: /dev/null}\n")
+    proc = _cli("check-config", "--quiet", str(cfg))  # a device to discard it is fine
+    assert proc.returncode == 0, proc.stderr
 
 
 def test_run_says_what_check_config_says_of_a_file_where_a_directory_must_be(

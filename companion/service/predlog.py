@@ -203,8 +203,10 @@ def open_problem(path: str | Path) -> str | None:
 
 def _kind_problem(p: Path) -> str | None:
     """What makes ``p`` unusable as a log whatever the permissions: a directory, a file
-    that is not a regular one (a FIFO blocks the writer until someone reads, a device is
-    no log and cannot be rotated), or a file where a directory of its path must be."""
+    that is neither a regular one nor a character device (a FIFO blocks the writer until
+    someone reads, a socket cannot be opened, a block device is no log; /dev/null to
+    discard and /dev/full to test a full disk are fine: their size stays 0, they are
+    never rotated), or a file where a directory of its path must be."""
     try:
         st = p.stat()
     except NotADirectoryError:
@@ -218,7 +220,7 @@ def _kind_problem(p: Path) -> str | None:
         return None  # not there (yet): made at open, or the open says why not
     if stat.S_ISDIR(st.st_mode):
         return "is a directory"
-    if not stat.S_ISREG(st.st_mode):
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISCHR(st.st_mode)):
         return "is not a regular file"
     return None
 
@@ -256,15 +258,17 @@ class PredictionLog:
     def _open(self, mode: int) -> int:
         """The log file opened for writing (made with its directories if need be); an
         OSError whose ``strerror`` says what ``open_problem`` says, for a path that is not
-        a regular file or has a file for a directory. Opened non-blocking, so that a FIFO
-        made there meanwhile is refused here too instead of blocking until a reader."""
+        a regular file (nor a character device) or has a file for a directory. Opened
+        non-blocking, so that a FIFO made there meanwhile is refused here too instead of
+        blocking until a reader."""
         problem = _kind_problem(self.path)
         if problem:
             raise OSError(errno.EINVAL, problem, str(self.path))
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK | mode, 0o644)
         try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
+            kind = os.fstat(fd).st_mode
+            if not (stat.S_ISREG(kind) or stat.S_ISCHR(kind)):
                 raise OSError(errno.EINVAL, "is not a regular file", str(self.path))
             os.set_blocking(fd, True)
         except BaseException:
