@@ -4,6 +4,7 @@ against the analytic truth of the synthetic turn; deterministic; MAVLink outputs
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -279,3 +280,14 @@ def test_a_damaged_stamp_does_not_stretch_the_span_of_the_log(turn_log, tmp_path
     damaged.write_bytes(data[:mid] + (1 << 62).to_bytes(8, "big") + data[mid + 8:])
     summary = replay_file(damaged, load_config(F16), tmp_path / "p.jsonl")
     assert 0.9 * DURATION_S < summary["log_span_s"] <= DURATION_S + 0.1, summary["log_span_s"]
+
+
+def test_replay_refuses_a_fifo_as_an_output_instead_of_waiting_for_a_reader(
+        turn_log, tmp_path) -> None:
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    for args in (("--predictions", str(fifo)),
+                 ("--predictions", str(tmp_path / "p.jsonl"), "--out", str(fifo))):
+        proc = _run(str(turn_log[0]), "--config", str(F16), *args)
+        assert proc.returncode == 2, proc.stderr
+        assert f"{fifo}: is not a regular file" in proc.stderr

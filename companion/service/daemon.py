@@ -216,7 +216,8 @@ class Daemon:
                 if predlog is not None:
                     predlog.flush()  # so that a log reopened on the same file appends after it
                 predlog = _open_predlog(new)
-        except (ValueError, OSError) as exc:  # TerrainFileError, PredictionLogError
+        except (ValueError, ArithmeticError, MemoryError, OSError) as exc:
+            # TerrainFileError, PredictionLogError, or what the core cannot build (buildcheck)
             log.error("reload: %s", exc)
             log.error("reload rejected: keeping the running config")
             self.notifier.ready(self.status_text())

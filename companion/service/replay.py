@@ -138,6 +138,14 @@ def main(args: argparse.Namespace) -> int:
             print(line, file=sys.stderr)
         return 2
     setup_logging("warning" if args.quiet else config["logging"]["level"])
+    from companion.service.buildcheck import build_errors
+    from companion.service.predlog import open_problem
+
+    errors = build_errors(config)
+    if errors:
+        for line in errors:
+            print(line, file=sys.stderr)
+        return 2
     path = Path(args.tlog)
     if not path.is_file():
         print(f"{path}: no such file", file=sys.stderr)
@@ -150,6 +158,10 @@ def main(args: argparse.Namespace) -> int:
                 print(f"{flag} {out}: the same file as {other}; refusing to overwrite it",
                       file=sys.stderr)
                 return 2
+        problem = open_problem(out)  # a FIFO would block the replay until someone reads
+        if problem:
+            print(f"{flag} {out}: {problem}", file=sys.stderr)
+            return 2
     from companion.service.terrain_files import TerrainFileError
 
     try:
