@@ -6,7 +6,6 @@ log with the resets the clock makes of it, and recovers when the rate is right a
 from __future__ import annotations
 
 import json
-import logging
 from collections import Counter
 from pathlib import Path
 
@@ -55,21 +54,20 @@ def test_a_stamp_going_back_or_far_ahead_starts_a_new_window() -> None:
     assert not check.mismatch and check.measured_hz == pytest.approx(200.0, rel=0.01)
 
 
-def _replay(tmp: Path, *logs: Path, caplog) -> tuple[list[dict], list[str]]:
+def _replay(tmp: Path, *logs: Path) -> list[dict]:
     data = b"".join(p.read_bytes() for p in logs)  # later logs restart the clock: a reboot
     joined = tmp / "joined.tlog"
     joined.write_bytes(data)
     out = tmp / "p.jsonl"
-    with caplog.at_level(logging.INFO, logger="companion"):
-        replay_file(joined, load_config(F16), out)
-    return [json.loads(x) for x in out.read_text().splitlines()], caplog.messages
+    replay_file(joined, load_config(F16), out)
+    return [json.loads(x) for x in out.read_text().splitlines()]
 
 
 def test_a_stream_twice_the_configured_rate_is_named_once_and_not_predicted_from(
-        tmp_path: Path, caplog) -> None:
+        tmp_path: Path, companion_log: list[str]) -> None:
     fast = tmp_path / "fast.tlog"
     write_turn_tlog(fast, duration_s=6.0, imu_rate_hz=400.0, seed=5)
-    lines, messages = _replay(tmp_path, fast, caplog=caplog)
+    lines, messages = _replay(tmp_path, fast), companion_log
     said = [m for m in messages if "degraded: IMU rate" in m]
     assert len(said) == 1 and "400 Hz, imu.rate_hz is 200" in said[0], said
     assert not any(r["status"] == "ok" for r in lines)
@@ -80,11 +78,11 @@ def test_a_stream_twice_the_configured_rate_is_named_once_and_not_predicted_from
 
 
 def test_a_stream_at_half_the_rate_is_bad_input_until_the_rate_is_right(
-        tmp_path: Path, caplog) -> None:
+        tmp_path: Path, companion_log: list[str]) -> None:
     slow, right = tmp_path / "slow.tlog", tmp_path / "right.tlog"
     write_turn_tlog(slow, duration_s=5.0, imu_rate_hz=100.0, seed=6)
     write_turn_tlog(right, duration_s=5.0, imu_rate_hz=200.0, seed=7)
-    lines, messages = _replay(tmp_path, slow, right, caplog=caplog)
+    lines, messages = _replay(tmp_path, slow, right), companion_log
     half = len(lines) // 2
     first, second = Counter(r["status"] for r in lines[:half]), \
         Counter(r["status"] for r in lines[half:])

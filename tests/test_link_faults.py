@@ -177,7 +177,8 @@ def test_a_listen_address_that_is_not_ours_is_a_config_error(
     assert "another companion" not in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_a_failed_udp_send_marks_the_link_failing_until_one_succeeds(caplog) -> None:
+def test_a_failed_udp_send_marks_the_link_failing_until_one_succeeds(
+        companion_log: list[str]) -> None:
     """One failed send is a warning and a "failing" state, not a teardown: the next
     send that works brings the link back up, same socket."""
     from companion.link.reconnect import ReconnectingLink
@@ -207,7 +208,7 @@ def test_a_failed_udp_send_marks_the_link_failing_until_one_succeeds(caplog) -> 
     link.write(b"x")
     assert link.state == "failing" and "Permission denied" in link.reason
     assert link.link is flaky and not flaky.closed
-    assert "Permission denied" in caplog.text
+    assert any("Permission denied" in m for m in companion_log)
     flaky.fail = False
     link.write(b"x")
     assert link.state == "up" and link.reason == "" and link.link is flaky
@@ -231,6 +232,20 @@ def _check_whole_frames(data: bytes, sent: int) -> int:
     return len(seqs)
 
 
+def _write_in_a_thread(link, frames: list[bytes]) -> threading.Event:
+    """Write ``frames`` to ``link`` from a thread; the Event is set once all were written
+    (it stays unset if a write blocks)."""
+    done = threading.Event()
+
+    def write_all() -> None:
+        for frame in frames:
+            link.write(frame)
+        done.set()
+
+    threading.Thread(target=write_all, daemon=True).start()
+    return done
+
+
 def test_a_tcp_peer_that_stops_reading_gets_whole_frames_and_never_blocks_us() -> None:
     from companion.link.connection import open_link
 
@@ -244,14 +259,7 @@ def test_a_tcp_peer_that_stops_reading_gets_whole_frames_and_never_blocks_us() -
     n = 40000  # 10 MB: more than the kernel's largest send buffer (4 MB) holds
     frames = _frames(n + 1)
     try:
-        done = threading.Event()
-
-        def write_all() -> None:
-            for frame in frames[:n]:
-                link.write(frame)
-            done.set()
-
-        threading.Thread(target=write_all, daemon=True).start()
+        done = _write_in_a_thread(link, frames[:n])
         assert done.wait(30), "a write blocked"
         assert link.frames_dropped > 0
         got = _recv_for(conn, 1.0)
@@ -276,14 +284,7 @@ def test_a_serial_peer_that_stops_reading_gets_whole_frames_and_never_blocks_us(
     n = 5000
     frames = _frames(n + 1)
     try:
-        done = threading.Event()
-
-        def write_all() -> None:
-            for frame in frames[:n]:
-                link.write(frame)
-            done.set()
-
-        threading.Thread(target=write_all, daemon=True).start()
+        done = _write_in_a_thread(link, frames[:n])
         finished = done.wait(30)
         got = b""
         while True:  # drain the master (a blocked write finishes meanwhile)

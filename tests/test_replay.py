@@ -147,7 +147,7 @@ def test_replay_with_a_bad_out_path_leaves_the_prediction_log_alone(turn_log, tm
     keep = tmp_path / "keep.jsonl"
     keep.write_text('{"keep": "me"}\n')
     proc = _run(str(turn_log[0]), "--predictions", str(keep), "--out", str(tmp_path))
-    assert proc.returncode == 1 and "Is a directory" in proc.stderr
+    assert proc.returncode == 2 and f"--out {tmp_path}: is a directory" in proc.stderr
     assert keep.read_text() == '{"keep": "me"}\n'
 
 
