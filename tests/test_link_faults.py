@@ -162,17 +162,20 @@ def _run(url: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("scheme", "host", "message"), [
-    ("udpin", "nonexist.invalid", "nonexist.invalid is not a known host name"),
-    ("udpin", "8.8.8.8", "8.8.8.8 is not an address of this machine"),
-    ("tcpin", "nonexist.invalid", "nonexist.invalid is not a known host name"),
-    ("tcpin", "8.8.8.8", "8.8.8.8 is not an address of this machine"),
+@pytest.mark.parametrize(("scheme", "host", "message", "status"), [
+    ("udpin", "nonexist.invalid", "nonexist.invalid is not a known host name", 2),
+    ("udpin", "8.8.8.8", "8.8.8.8 is not an address of this machine", 1),
+    ("tcpin", "nonexist.invalid", "nonexist.invalid is not a known host name", 2),
+    ("tcpin", "8.8.8.8", "8.8.8.8 is not an address of this machine", 1),
 ])
-def test_a_listen_address_that_is_not_ours_is_a_config_error(
-        scheme: str, host: str, message: str) -> None:
+def test_a_listen_address_that_is_not_ours_is_named_as_such(
+        scheme: str, host: str, message: str, status: int) -> None:
+    """A host name that does not resolve is a config error (exit 2, no restart); an
+    address the machine does not have (yet: an interface still coming up at boot) is
+    exit 1, which systemd restarts."""
     port = free_port()
     proc = _run(f"{scheme}:{host}:{port}")
-    assert proc.returncode == 2, proc.stderr
+    assert proc.returncode == status, proc.stderr
     assert message in proc.stderr
     assert "another companion" not in proc.stderr and "Traceback" not in proc.stderr
 

@@ -38,16 +38,19 @@ _FULL = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS)
 
 
 def _listen_error(url: LinkUrl, exc: OSError) -> Exception:
-    """What a failed bind of ``url`` means: a LinkError (exit 2) when the config names
-    an address this machine cannot listen on, else the OSError (exit 1, restarted)."""
+    """What a failed bind of ``url`` means: a LinkError (exit 2) when the config names a
+    host that does not resolve or a port that needs privileges, else the OSError (exit 1,
+    restarted). An address that is not this machine's is the second kind: at boot, an
+    interface may get its address after the service started."""
     host = url.target.rpartition(":")[0]
     if isinstance(exc, socket.gaierror):
         return LinkError(f"{url}: cannot listen: {host} is not a known host name "
                          f"({exc.strerror}); name an address of this machine (127.0.0.1, "
                          f"0.0.0.0 for all)")
     if exc.errno == errno.EADDRNOTAVAIL:
-        return LinkError(f"{url}: cannot listen: {host} is not an address of this machine "
-                         f"({exc.strerror}); name one of its own (127.0.0.1, 0.0.0.0 for all)")
+        return OSError(f"{url}: cannot listen: {host} is not an address of this machine "
+                       f"(yet?) ({exc.strerror}); name one of its own (127.0.0.1, 0.0.0.0 "
+                       "for all)")
     if exc.errno == errno.EACCES:
         return LinkError(f"{url}: cannot listen: {exc.strerror} (a port below 1024 needs "
                          f"privileges)")
