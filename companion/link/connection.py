@@ -10,8 +10,9 @@ the other transports are pymavlink's sockets and serial ports, read and written 
 a ``tcpin`` peer that closes is "closed by the peer" as on ``tcp``; ``udpout`` resolves
 its host once, at open, and a send that fails raises (``ReconnectingLink`` reports it);
 a TCP or serial peer that stops reading gets whole frames or none, never a wait.
-A listen address that does not resolve or is not this machine's is a ``LinkError`` (a
-config error, exit 2). .tlog files are read by ``companion replay``.
+A listen host that does not resolve, or a port that needs privileges, is a ``LinkError``
+(a config error, exit 2); an address that is not this machine's (yet) is an OSError
+(exit 1, restarted). .tlog files are read by ``companion replay``.
 """
 
 from __future__ import annotations

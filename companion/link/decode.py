@@ -78,7 +78,6 @@ _LAYOUT: dict[int, tuple[struct.Struct, int]] = {
     for mid in (MSG_HEARTBEAT, MSG_HIGHRES_IMU, MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION,
                 MSG_LOCAL_POSITION_NED, MSG_GPS_GLOBAL_ORIGIN)
 }
-WANTED: frozenset[int] = frozenset(_LAYOUT)
 
 # Frames read from one datagram at most; the rest of it is dropped as garbage. More than a
 # 1500-byte datagram can hold (122 of the shortest MAVLink 2 frames, 184 of MAVLink 1), so

@@ -150,7 +150,7 @@ class ReconnectingLink:
         if not sent:
             self._dropped(time.monotonic())
         elif self.state == "failing":
-            self._send_works()
+            self._send_works(time.monotonic())
 
     def close(self) -> None:
         if self.link is not None:
@@ -190,13 +190,13 @@ class ReconnectingLink:
             self._episode_warned = True
             self._changed(f"link {self.url}: sends fail ({reason})")
 
-    def _send_works(self) -> None:
+    def _send_works(self, now_s: float) -> None:
         self.state = "up"
         self.reason = ""
         if self._episode_warned:  # a flapping link: one warning and one of these per 10 s
             n = self.send_failures - self._failures_at_start
             log.info("link %s: sends work again after %d failed over %.1f s", self.url, n,
-                     time.monotonic() - self._failing_since_s)
+                     now_s - self._failing_since_s)
             self._changed(f"link {self.url}: sends work again")
 
     def _dropped(self, now_s: float) -> None:

@@ -158,17 +158,17 @@ class ImuRateCheck:
     ahead of the clock (its period may move 5 %) and reads as time going backwards every
     few samples; a much slower one as lost samples filled in. ``update(stamp_us)``, once
     per sample taken, counts samples over windows of ``window_s`` of stamps; two windows
-    in a row off by more than the tolerance make ``mismatch`` true, one window within it
-    false again. Returns True when ``mismatch`` changed. A stamp going back or jumping
-    ahead by more than a window starts a new window."""
+    in a row outside [``low_ratio``, ``high_ratio``] x ``rate_hz`` make ``mismatch``
+    true, one window within it false again. Returns True when ``mismatch`` changed. A
+    stamp going back or jumping ahead by more than a window starts a new window."""
 
-    def __init__(self, rate_hz: float, *, window_s: float = 0.5, low: float = 0.7,
-                 high: float = 1.1) -> None:
+    def __init__(self, rate_hz: float, *, window_s: float = 0.5, low_ratio: float = 0.7,
+                 high_ratio: float = 1.1) -> None:
         self.rate_hz = rate_hz
         self.measured_hz: float | None = None
         self.mismatch = False
         self._window_us = window_s * 1e6
-        self._low_hz, self._high_hz = low * rate_hz, high * rate_hz
+        self._low_hz, self._high_hz = low_ratio * rate_hz, high_ratio * rate_hz
         self._start_us: int | None = None
         self._last_us = 0
         self._n = 0

@@ -40,10 +40,13 @@ def _value_text(config: Config, key: str) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
+def _why(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
 def _line(config: Config, what: str, keys: tuple[str, ...], exc: BaseException) -> str:
     values = ", ".join(f"{k} {_value_text(config, k)}" for k in keys)
-    why = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    return (f"{config.source}: {what}: cannot be built from {values} ({why}); each value "
+    return (f"{config.source}: {what}: cannot be built from {values} ({_why(exc)}); each value "
             "is within its range, not all together: move them toward the defaults of "
             "companion.yaml")
 
@@ -119,6 +122,5 @@ def failure_lines(config: Config, exc: BaseException) -> list[str]:
     lines = build_errors(config)
     if lines:
         return lines
-    why = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     return [f"{config.source}: smoother, gpws: the pipeline cannot be built from this "
-            f"config ({why}); move their values toward the defaults of companion.yaml"]
+            f"config ({_why(exc)}); move their values toward the defaults of companion.yaml"]

@@ -486,11 +486,11 @@ def _cross_checks(v: dict, name: str, url_name: str | None = None,
         w, c = f"warning_lookahead_{kind}_s", f"caution_lookahead_{kind}_s"
         if ok(f"gpws.{w}", f"gpws.{c}") and g[w] > g[c]:
             err(f"gpws.{w}", f"must not exceed gpws.{c} ({_fmt(g[c])} s), got {_fmt(g[w])}")
-    lag = v["smoother"]["lag_samples"]
+    sm = v["smoother"]
+    lag = sm["lag_samples"]
     if ok("smoother.lag_samples", "imu.rate_hz") and lag is not None and lag / imu_hz > 1.0:
         err("smoother.lag_samples", f"must be at most 1 s of samples ({int(imu_hz)}), "
             f"got {lag}")
-    sm = v["smoother"]
     for q_key, noise_key, m in (("accel_q", "accel_noise_mps2", 2),
                                 ("gyro_q", "gyro_noise_radps", 3)):
         if not ok(f"smoother.{q_key}", f"smoother.{noise_key}", "imu.rate_hz"):
@@ -502,15 +502,14 @@ def _cross_checks(v: dict, name: str, url_name: str | None = None,
                 f"(a filter memory of at most {MAX_LAG_SAMPLES} samples and 1 s, as "
                 f"smoother.lag_samples, and a bandwidth up to imu.rate_hz / 2), "
                 f"got {_fmt(sm[q_key])}")
-    path_keys = ("gpws.caution_lookahead_steady_s", "gpws.caution_lookahead_transient_s",
-                 "gpws.escape_search_s", "gpws.reaction_delay_s", "gpws.path_dt_s")
+    # both grids read path_dt_s: decided before the first check can mark it bad
     escape_ok = ok("gpws.escape_search_s", "gpws.escape_delay_step_s",
                    "gpws.escape_duration_s", "gpws.path_dt_s")
-    if ok(*path_keys):
+    if ok("gpws.caution_lookahead_steady_s", "gpws.caution_lookahead_transient_s",
+          "gpws.escape_search_s", "gpws.reaction_delay_s", "gpws.path_dt_s"):
         steps = gpws_path_steps(g)
         if steps > MAX_PATH_STEPS:
-            horizon = max(g["caution_lookahead_steady_s"], g["caution_lookahead_transient_s"],
-                          g["escape_search_s"] + g["reaction_delay_s"])
+            horizon = gpws_path_horizon_s(g)
             err("gpws.path_dt_s", f"must be at least {horizon / MAX_PATH_STEPS:.4g} s: the "
                 f"predicted path of {_fmt(horizon)} s (the longest of gpws.caution_lookahead_*"
                 f"_s and gpws.escape_search_s + reaction_delay_s) may have at most "
@@ -548,19 +547,29 @@ def smoother_q_range(sigma_v: float, imu_rate_hz: float, order_m: int) -> tuple[
     return w_lo ** n * s2t, (math.pi / T) ** n * s2t
 
 
+def gpws_path_horizon_s(g: Mapping[str, Any]) -> float:
+    """``companion.terrain.params.path_horizon_s`` of the ``gpws`` section ``g``."""
+    from companion.terrain.params import path_horizon_s
+
+    return path_horizon_s(g["caution_lookahead_steady_s"], g["caution_lookahead_transient_s"],
+                          g["escape_search_s"], g["reaction_delay_s"])
+
+
 def gpws_path_steps(g: Mapping[str, Any]) -> int:
     """Steps of the predicted path the ground-proximity check looks along (as
     ``companion.terrain.gpws.path_time_grid`` makes it) for the ``gpws`` section ``g``."""
-    horizon = max(g["caution_lookahead_steady_s"], g["caution_lookahead_transient_s"],
-                  g["escape_search_s"] + g["reaction_delay_s"])
-    return math.ceil(horizon / g["path_dt_s"] - 1e-9)
+    from companion.terrain.params import path_steps
+
+    return path_steps(gpws_path_horizon_s(g), g["path_dt_s"])
 
 
 def gpws_escape_points(g: Mapping[str, Any]) -> int:
     """Escape start delays x time steps of the widest escape search (as
     ``companion.terrain.gpws._escape_search`` makes it) for the ``gpws`` section ``g``."""
+    from companion.terrain.params import escape_steps
+
     starts = math.floor(g["escape_search_s"] / g["escape_delay_step_s"] + 1e-9) + 1
-    return starts * max(math.ceil(g["escape_duration_s"] / g["path_dt_s"]), 1)
+    return starts * escape_steps(g["escape_duration_s"], g["path_dt_s"])
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ import sys
 import time
 
 from companion.link.encode import is_trajectory
+from companion.service.buildcheck import BUILD_ERRORS
 from companion.service.config import Config, ConfigError, load_config
 from companion.service.engine import Engine
 from companion.service.logsetup import setup_logging
@@ -216,8 +217,8 @@ class Daemon:
                 if predlog is not None:
                     predlog.flush()  # so that a log reopened on the same file appends after it
                 predlog = _open_predlog(new)
-        except (ValueError, ArithmeticError, MemoryError, OSError) as exc:
-            # TerrainFileError, PredictionLogError, or what the core cannot build (buildcheck)
+        except (*BUILD_ERRORS, OSError) as exc:
+            # TerrainFileError, PredictionLogError, or what the core cannot build
             log.error("reload: %s", exc)
             log.error("reload rejected: keeping the running config")
             self.notifier.ready(self.status_text())
@@ -573,7 +574,7 @@ def main(args: argparse.Namespace) -> int:
     setup_logging(config["logging"]["level"])
     from companion.link.connection import LinkError
     from companion.link.signing import SigningKeyError
-    from companion.service.buildcheck import BUILD_ERRORS, failure_lines
+    from companion.service.buildcheck import failure_lines
     from companion.service.terrain_files import TerrainFileError
 
     try:

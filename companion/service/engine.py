@@ -324,8 +324,10 @@ class Engine:
                 self._recovered()
 
     def _recovered(self) -> None:
+        """The cause of the degraded state is gone; a stream still at the wrong rate
+        (said when it began) keeps the state degraded."""
         log.info("recovered from degraded state (%s)", self.degraded)
-        self.degraded = None
+        self.degraded = "IMU rate" if self.rate_check.mismatch else None
 
     def poll(self, now_rx_us: int) -> None:
         """Time-driven state (the daemon calls it every loop pass): the link gone silent,
@@ -334,8 +336,6 @@ class Engine:
         if d == "bad input":
             if now_rx_us - self._bad_rx_us > _DEGRADED_HOLD_US:
                 self._recovered()
-                if self.rate_check.mismatch:
-                    self.degraded = "IMU rate"  # still: said when it began
         elif d is None and self.last_imu_rx_us is not None \
                 and now_rx_us - self.last_imu_rx_us > self.stale_us:
             self._degrade("link silent", f"no HIGHRES_IMU for "

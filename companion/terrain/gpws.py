@@ -33,7 +33,7 @@ from companion.terrain.envelopes import (
 from companion.terrain.escape import ESCAPE_NAMES, bank_and_load_factor, escape_paths_ned
 from companion.terrain.grid import TerrainHealth
 from companion.terrain.ned import NedTerrain
-from companion.terrain.params import GpwsParams
+from companion.terrain.params import GpwsParams, escape_steps, path_steps
 
 _LEVELS = (Alert.NONE, Alert.CAUTION, Alert.WARNING)
 _RANK = {Alert.NONE: 0, Alert.CAUTION: 1, Alert.WARNING: 2}
@@ -125,7 +125,7 @@ class GpwsResult:
 def path_time_grid(params: GpwsParams) -> np.ndarray:
     """The time grid (s after t0) on which ``assess`` wants the predicted path:
     0 to ``params.path_horizon_s`` in steps of ``params.path_dt_s``."""
-    n = math.ceil(params.path_horizon_s / params.path_dt_s - 1e-9)
+    n = path_steps(params.path_horizon_s, params.path_dt_s)
     return params.path_dt_s * np.arange(n + 1)
 
 
@@ -288,7 +288,7 @@ def _escape_search(params: GpwsParams, grid: _PathGrid, path: np.ndarray, clr: n
     np.maximum(idx, 0, out=idx)  # the clip to [0, usable - 1] of integers, as two ufuncs
     np.minimum(idx, usable - 1, out=idx)
     pre = np.minimum(cummin[idx], np.interp(s, tt, cc))
-    n_steps = max(math.ceil(params.escape_duration_s / params.path_dt_s), 1)
+    n_steps = escape_steps(params.escape_duration_s, params.path_dt_s)
     K = tau.size
     # the escape paths step-major, (3, J, E, K): looked up by coordinate, least over J.
     # Over flat ground the down coordinate alone decides while north and east stay near

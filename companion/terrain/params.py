@@ -6,6 +6,24 @@ import math
 from dataclasses import dataclass, fields
 
 
+def path_horizon_s(caution_lookahead_steady_s: float, caution_lookahead_transient_s: float,
+                   escape_search_s: float, reaction_delay_s: float) -> float:
+    """How far the predicted path handed to ``assess`` should reach: the longest
+    look-ahead, and far enough for the latest searched escape to be checked."""
+    return max(caution_lookahead_steady_s, caution_lookahead_transient_s,
+               escape_search_s + reaction_delay_s)
+
+
+def path_steps(horizon_s: float, path_dt_s: float) -> int:
+    """Steps of ``path_dt_s`` in a path of ``horizon_s`` (the last one may be short)."""
+    return math.ceil(horizon_s / path_dt_s - 1e-9)
+
+
+def escape_steps(escape_duration_s: float, path_dt_s: float) -> int:
+    """Steps of ``path_dt_s`` along one escape path, at least one."""
+    return max(math.ceil(escape_duration_s / path_dt_s), 1)
+
+
 @dataclass(frozen=True, slots=True)
 class GpwsParams:
     """Ground-proximity alerting: buffers, look-aheads, escape model, hysteresis.
@@ -106,7 +124,7 @@ class GpwsParams:
 
     @property
     def path_horizon_s(self) -> float:
-        """How far the predicted path handed to ``assess`` should reach: the longest
-        look-ahead, and far enough for the latest searched escape to be checked."""
-        return max(self.caution_lookahead_steady_s, self.caution_lookahead_transient_s,
-                   self.escape_search_s + self.reaction_delay_s)
+        """``path_horizon_s`` of these look-aheads and this escape search."""
+        return path_horizon_s(self.caution_lookahead_steady_s,
+                              self.caution_lookahead_transient_s, self.escape_search_s,
+                              self.reaction_delay_s)
