@@ -147,7 +147,9 @@ def test_an_udpout_host_that_does_not_resolve_is_waited_for_and_reported(
         assert d.wait_for(lambda: any("DOWN" in s and "cannot resolve nonexist.invalid" in s
                                       for s in d.statuses()), 5), d.statuses()[-3:]
         time.sleep(2.0)
-        assert sum("nonexist.invalid" in x for x in d.stderr) <= 8  # backoff, rate-limited
+        failed = sum("attempt" in x and "cannot resolve nonexist.invalid" in x
+                     for x in d.stderr)
+        assert 1 <= failed <= 4, failed  # backoff; warned for attempts 1-3, then every 10th
         assert d.proc.poll() is None
     finally:
         assert d.stop() == 0

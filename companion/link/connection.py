@@ -7,8 +7,10 @@ A UDP listen address without a host (``udpin::14550``, ``udpin:14550``) listens 
 The framing and decoding are ours (``companion.link.decode``), and so is the ``udpin``
 transport (``companion.link.udp_listener``: output only to senders of valid frames);
 the other transports are pymavlink's sockets and serial ports, read and written here:
-a ``tcpin`` peer that closes is "closed by the peer" as on ``tcp``; ``udpout`` resolves
-its host once, at open, and a send that fails raises (``ReconnectingLink`` reports it);
+a ``tcpin`` peer that closes is "closed by the peer" as on ``tcp``; a ``udpout`` or
+``tcp`` peer's host is looked up once per open (``ReconnectingLink`` does it off the
+main loop and hands in the address); a udpout send that fails raises (reported by
+``ReconnectingLink``);
 a TCP or serial peer that stops reading gets whole frames or none, never a wait.
 A listen host that does not resolve, or a port that needs privileges, is a ``LinkError``
 (a config error, exit 2); an address that is not this machine's (yet) is an OSError
@@ -25,6 +27,7 @@ import socket
 from pymavlink import mavutil
 
 from companion.link.mav import mavlink  # noqa: F401  (MAVLINK20 before mavutil)
+from companion.link.resolve import numeric_address
 from companion.link.udp_listener import RCVBUF_BYTES, UdpListener
 from companion.link.url import LinkError, LinkUrl, parse_url
 
@@ -68,7 +71,8 @@ class Link:
     the buffer is full; raises OSError when the send failed), ``close()``."""
 
     def __init__(self, url: LinkUrl, *, source_system: int, source_component: int,
-                 udp_peer_timeout_s: float = 0.0) -> None:
+                 udp_peer_timeout_s: float = 0.0,
+                 address: tuple[str, int] | None = None) -> None:
         self.url = url
         kwargs = {"source_system": source_system, "source_component": source_component,
                   "dialect": "common",
@@ -86,14 +90,19 @@ class Link:
                 raise _listen_error(url, exc) from None
             return
         self._dest: tuple | None = None
-        if url.scheme == "udpout":
-            # once, here: pymavlink resolved inside its write, swallowed the failure and
-            # then sent to the unresolved name, a blocking lookup per packet
-            try:
-                self._dest = socket.getaddrinfo(host, int(port), socket.AF_INET,
-                                                socket.SOCK_DGRAM)[0][4]
-            except socket.gaierror as exc:
-                raise OSError(f"{url}: cannot resolve {host}: {exc.strerror}") from None
+        if url.scheme in ("udpout", "tcp"):
+            # once, here, or by the caller (``address``, looked up off the main loop:
+            # ``companion.link.resolve``): pymavlink resolved a udpout host inside its
+            # write, swallowed the failure, then sent to the name: a lookup per packet
+            if address is None:
+                address = numeric_address(host, int(port))
+            if address is None:
+                kind = socket.SOCK_DGRAM if url.scheme == "udpout" else socket.SOCK_STREAM
+                try:
+                    address = socket.getaddrinfo(host, int(port), socket.AF_INET, kind)[0][4]
+                except socket.gaierror as exc:
+                    raise OSError(f"{url}: cannot resolve {host}: {exc.strerror}") from None
+            self._dest = (address[0], int(address[1]))
         old_timeout = socket.getdefaulttimeout()
         try:
             if url.scheme == "serial":
@@ -102,7 +111,9 @@ class Link:
                 # a TCP connect to a host that does not answer must not stall the loop
                 # (and the watchdog) for the kernel's ~2 min: pymavlink's socket takes this
                 socket.setdefaulttimeout(TCP_CONNECT_TIMEOUT_S if url.scheme == "tcp" else None)
-                self._conn = mavutil.mavlink_connection(str(url), **kwargs)
+                target = str(url) if self._dest is None else \
+                    f"{url.scheme}:{self._dest[0]}:{self._dest[1]}"
+                self._conn = mavutil.mavlink_connection(target, **kwargs)
         except OSError as exc:
             if url.scheme == "tcpin":
                 raise _listen_error(url, exc) from None
@@ -249,6 +260,7 @@ class Link:
 
 
 def open_link(url: str, *, source_system: int, source_component: int,
-              udp_peer_timeout_s: float = 0.0) -> Link:
+              udp_peer_timeout_s: float = 0.0, address: tuple[str, int] | None = None) -> Link:
+    """``Link`` of ``url``; ``address``: the udpout or tcp peer's host already looked up."""
     return Link(parse_url(url), source_system=source_system, source_component=source_component,
-                udp_peer_timeout_s=udp_peer_timeout_s)
+                udp_peer_timeout_s=udp_peer_timeout_s, address=address)

@@ -7,7 +7,10 @@ random factor in [0.75, 1.25] (jitter: several companions on one bus do not retr
 step). While DOWN, ``fileno()`` is None so the caller's select() sleeps until
 ``next_attempt_s`` (no busy loop). The backoff starts over once a reopened link has
 delivered data. A TCP or serial link that is not there at start is retried the same
-way (``WAITED_FOR_AT_START``; also ``udpout``, whose host may not resolve yet). A UDP
+way (``WAITED_FOR_AT_START``; also ``udpout``, whose host may not resolve yet). A
+``udpout`` or ``tcp`` peer named by a host name is looked up before each open in a
+thread (``companion.link.resolve``): the link is DOWN "looking up" meanwhile and the
+loop runs on, pinging the watchdog and answering signals. A UDP
 listener never goes down on its own: a peer that went away is a silent link, which the
 engine reports (``Engine.poll``).
 
@@ -23,10 +26,12 @@ from __future__ import annotations
 
 import logging
 import random
+import socket
 import time
 from collections.abc import Callable
 
 from companion.link.connection import STREAMS, Link, open_link
+from companion.link.resolve import LOOKUP_POLL_S, HostLookup, numeric_address
 from companion.link.url import LinkError, parse_url
 
 log = logging.getLogger("companion")
@@ -70,8 +75,10 @@ class ReconnectingLink:
                  initial_s: float = 0.1, max_s: float = 5.0, rng: random.Random | None = None,
                  opener: Callable[..., Link] = open_link,
                  on_change: Callable[[str, str], None] | None = None,
-                 udp_peer_timeout_s: float = 0.0) -> None:
+                 udp_peer_timeout_s: float = 0.0,
+                 getaddrinfo: Callable[..., list] = socket.getaddrinfo) -> None:
         self._url = url
+        self._getaddrinfo = getaddrinfo
         self._kw = {"source_system": source_system, "source_component": source_component,
                     "udp_peer_timeout_s": udp_peer_timeout_s}
         self._opener = opener
@@ -96,8 +103,24 @@ class ReconnectingLink:
         self._failures_at_start = 0
         self._episode_warned = False  # that run was warned about: its end is logged too
         self._fresh = False  # reopened, no data yet
+        # a udpout or tcp peer named by a host name: looked up off the main loop before
+        # each open (``companion.link.resolve``), never by the opener
+        self._host: tuple[str, int] | None = None
+        self._lookup: HostLookup | None = None
+        self._abandoned: HostLookup | None = None  # timed out, its thread still blocked
+        self.link: Link | None = None
+        if self.url.scheme in ("udpout", "tcp"):
+            host, _, port = self.url.target.rpartition(":")
+            if numeric_address(host, int(port)) is None:
+                self._host = (host, int(port))
+                self.state = "down"
+                self.reason = f"looking up {host}"
+                self.next_attempt_s = time.monotonic()
+                log.info("link %s: looking up %s", self.url, host)
+                self._changed(f"link {self.url}: looking up {host}")
+                return
         try:
-            self.link: Link | None = opener(url, **self._kw)
+            self.link = opener(url, **self._kw)
         except OSError as exc:
             if self.url.scheme not in WAITED_FOR_AT_START:
                 raise  # a listener that cannot bind: the port or address is wrong
@@ -224,27 +247,66 @@ class ReconnectingLink:
         if self.link is not None or now_s < self.next_attempt_s:
             return False
         try:
-            self.link = self._opener(self._url, **self._kw)
+            kw = self._kw
+            if self._host is not None:
+                address = self._looked_up(now_s)
+                if address is None:  # still looking: ask again soon, the loop runs on
+                    self.next_attempt_s = now_s + LOOKUP_POLL_S
+                    return False
+                kw = {**kw, "address": address}
+            self.link = self._opener(self._url, **kw)
         except (OSError, LinkError) as exc:  # LinkError: a listen address gone meanwhile
             self.failed_attempts += 1
             delay = self.backoff.next_delay_s()
             self.next_attempt_s = now_s + delay
             self.reason = str(exc)
             if self.backoff.attempts <= 3 or self.backoff.attempts % 10 == 0:
-                log.warning("link %s: reconnect attempt %d failed: %s; next in %.2f s",
-                            self.url, self.backoff.attempts, exc, delay)
+                log.warning("link %s: %s attempt %d failed: %s; next in %.2f s", self.url,
+                            "open" if self.lost_at_s is None else "reconnect",
+                            self.backoff.attempts, exc, delay)
             self._changed(f"link {self.url} down ({exc}); retry in {delay:.1f} s")
             return False
         self.state = "up"
-        self.reconnects += 1
+        self.reason = ""
         self.next_attempt_s = float("inf")
         self._fresh = True
+        if self._host is not None:
+            log.info("link %s: %s is %s", self.url, self._host[0], kw["address"][0])
+        if self.lost_at_s is None:  # the first open, after the lookup: not a reconnect
+            self._changed(f"link {self.url} up")
+            return True
+        self.reconnects += 1
         self.last_outage_s = now_s - self.lost_at_s if self.lost_at_s is not None else None
         log.info("link %s reconnected after %.2f s (%d attempt%s)", self.url,
                  self.last_outage_s or 0.0, self.backoff.attempts,
                  "" if self.backoff.attempts == 1 else "s")
         self._changed(f"link {self.url} reconnected")
         return True
+
+    def _looked_up(self, now_s: float) -> tuple[str, int] | None:
+        """The peer's address once its lookup answered, None while it runs; raises
+        OSError when it failed or timed out. Each open looks the name up afresh (the
+        peer may have moved); never two lookups at once (a resolver that hangs would
+        pile up threads)."""
+        lk = self._lookup
+        if lk is None:
+            if self._abandoned is not None and self._abandoned.running:
+                raise OSError(f"cannot resolve {self._host[0]}: the last lookup is still "
+                              "waiting for the name server")
+            self._abandoned = None
+            kind = socket.SOCK_DGRAM if self.url.scheme == "udpout" else socket.SOCK_STREAM
+            lk = self._lookup = HostLookup(*self._host, kind, now_s,
+                                           getaddrinfo=self._getaddrinfo)
+        try:
+            address = lk.result(now_s)
+        except OSError:
+            self._lookup = None
+            if lk.running:
+                self._abandoned = lk
+            raise
+        if address is not None:
+            self._lookup = None
+        return address
 
     def _changed(self, text: str) -> None:
         if self.on_change is not None:

@@ -1,0 +1,143 @@
+"""A link that names its peer by a host name is looked up off the main loop.
+
+A name server that does not answer kept ``getaddrinfo`` (and with it the loop, the
+watchdog pings and SIGTERM) blocked for 10 s and more. The hanging resolver below is
+the one stand-in in these tests: a name server that never answers cannot be set up
+for one process here. The lookups that answer are real (``localhost``), and so are
+the TCP and UDP peers on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from robust_helpers import DaemonProc, free_port, mavlink2, write_config
+
+from companion.link.reconnect import ReconnectingLink
+from companion.link.resolve import LOOKUP_TIMEOUT_S, HostLookup, numeric_address
+
+KW = {"source_system": 1, "source_component": 191}
+
+
+def _poll_until_up(link: ReconnectingLink, seconds: float = 10.0) -> None:
+    deadline = time.monotonic() + seconds
+    while link.link is None and time.monotonic() < deadline:
+        link.poll(time.monotonic())
+        time.sleep(0.01)
+    assert link.link is not None, link.reason
+
+
+def test_an_ipv4_address_needs_no_lookup_and_a_name_does() -> None:
+    assert numeric_address("127.0.0.1", 5760) == ("127.0.0.1", 5760)
+    assert numeric_address("localhost", 5760) is None
+    assert numeric_address("10.0.0.256", 5760) is None
+
+
+def test_a_lookup_reports_its_answer_and_its_failure_naming_the_host() -> None:
+    now = time.monotonic()
+    ok = HostLookup("localhost", 14550, socket.SOCK_DGRAM, now)
+    deadline = time.monotonic() + 10
+    while ok.result(time.monotonic()) is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert ok.result(time.monotonic()) == ("127.0.0.1", 14550)
+    bad = HostLookup("nonexist.invalid", 14550, socket.SOCK_DGRAM, now)
+    while bad.running and time.monotonic() < deadline:
+        time.sleep(0.005)
+    with pytest.raises(OSError, match="cannot resolve nonexist.invalid"):
+        bad.result(time.monotonic())
+
+
+def test_a_tcp_link_by_host_name_opens_after_the_lookup_with_the_address_it_found(
+        companion_log: list[str]) -> None:
+    srv = socket.create_server(("127.0.0.1", 0))
+    port = srv.getsockname()[1]
+    link = ReconnectingLink(f"tcp:localhost:{port}", **KW)
+    try:
+        assert link.link is None and link.state == "down"
+        assert link.reason == "looking up localhost"
+        _poll_until_up(link)
+        srv.settimeout(5)
+        conn, _ = srv.accept()
+        assert link.state == "up" and link.reconnects == 0  # the first open: no reconnect
+        link.write(b"\xfd")
+        conn.settimeout(5)
+        assert conn.recv(16) == b"\xfd"
+        assert any("localhost is 127.0.0.1" in m for m in companion_log)
+        conn.close()
+    finally:
+        link.close()
+        srv.close()
+
+
+def test_a_lookup_that_hangs_leaves_the_loop_running_and_times_out_into_the_backoff(
+        companion_log: list[str]) -> None:
+    release = threading.Event()
+    calls: list[str] = []
+
+    def hanging_getaddrinfo(host, port, family, kind):
+        calls.append(host)
+        release.wait(30)  # a name server that does not answer (released at the end)
+        return socket.getaddrinfo("127.0.0.1", port, family, kind)
+
+    srv = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    srv.bind(("127.0.0.1", 0))
+    port = srv.getsockname()[1]
+    link = ReconnectingLink(f"udpout:vehicle.example:{port}", initial_s=0.1, max_s=0.2,
+                            getaddrinfo=hanging_getaddrinfo, **KW)
+    try:
+        t = time.monotonic()
+        assert link.poll(t) is False  # returns at once: the lookup runs in its thread
+        assert not release.is_set() and link.link is None and calls == ["vehicle.example"]
+        assert link.next_attempt_s < t + 1.0  # asked again soon, not after the lookup
+        # past the lookup's time: a failed attempt, backoff, the reason in the status
+        assert link.poll(t + LOOKUP_TIMEOUT_S + 0.1) is False
+        assert "no answer from the name server" in link.reason
+        assert link.failed_attempts == 1
+        # the next attempt starts no second lookup beside the one still blocked
+        assert link.poll(link.next_attempt_s) is False
+        assert "still waiting for the name server" in link.reason and len(calls) == 1
+        assert any("open attempt 1 failed" in m for m in companion_log)
+        release.set()  # the name server answers at last
+        deadline = time.monotonic() + 10
+        while link.link is None and time.monotonic() < deadline:
+            link.poll(max(time.monotonic(), link.next_attempt_s))
+            time.sleep(0.005)
+        assert link.link is not None and link.state == "up" and len(calls) == 2
+        link.write(b"hello")
+        srv.settimeout(5)
+        assert srv.recv(16) == b"hello"
+    finally:
+        release.set()
+        link.close()
+        srv.close()
+
+
+@pytest.mark.slow
+def test_the_daemon_connects_to_a_tcp_peer_named_by_host_name(tmp_path: Path) -> None:
+    srv = socket.create_server(("127.0.0.1", free_port(socket.SOCK_STREAM)))
+    port = srv.getsockname()[1]
+    cfg = write_config(tmp_path / "c.yaml", link={"heartbeat_rate_hz": 10.0,
+                                                    "status_interval_s": 0.5})
+    d = DaemonProc(tmp_path, cfg, f"tcp:localhost:{port}")
+    try:
+        srv.settimeout(20)
+        conn, _ = srv.accept()
+        assert d.wait_for(d.ready, 20), "\n".join(d.stderr)
+        conn.settimeout(5)
+        mav = mavlink2.MAVLink(None)
+        got: list = []
+        deadline = time.monotonic() + 5
+        while not any(m.get_type() == "HEARTBEAT" for m in got) and \
+                time.monotonic() < deadline:
+            got += mav.parse_buffer(conn.recv(4096)) or []
+        assert any(m.get_type() == "HEARTBEAT" for m in got)
+        assert d.wait_for(lambda: d.log_has("localhost is 127.0.0.1"), 5)
+        conn.close()
+    finally:
+        assert d.stop() == 0
+        srv.close()
+    assert "Traceback" not in "\n".join(d.stderr)
