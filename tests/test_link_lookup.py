@@ -47,7 +47,7 @@ def test_a_lookup_reports_its_answer_and_its_failure_naming_the_host() -> None:
     bad = HostLookup("nonexist.invalid", 14550, socket.SOCK_DGRAM, now)
     while bad.running and time.monotonic() < deadline:
         time.sleep(0.005)
-    with pytest.raises(OSError, match="cannot resolve nonexist.invalid"):
+    with pytest.raises(OSError, match=r"cannot resolve nonexist\.invalid"):
         bad.result(time.monotonic())
 
 
