@@ -49,3 +49,52 @@ def test_ctrl_c_outside_a_stopping_loop_exits_130_saying_so(tmp_path, monkeypatc
     main = make_main("tool", "a tool", {"start": ("slow_start", "starts slowly")})
     assert main(["start"]) == 130
     assert capsys.readouterr().err == "tool start: interrupted\n"
+
+
+def _tool(tmp_path, module_text: str) -> subprocess.CompletedProcess:
+    """A command made by make_main whose one subcommand's module is ``module_text``,
+    run as a real process (its signals are real)."""
+    (tmp_path / "starting.py").write_text(module_text)
+    code = ("import sys\nfrom companion.service.subcommands import make_main\n"
+            "main = make_main('tool', 'a tool', {'start': ('starting', 'starts')})\n"
+            "sys.exit(main(['start']))\n")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60, env={**__import__("os").environ,
+                                           "PYTHONPATH": str(tmp_path)})
+
+
+def test_signals_while_a_subcommand_loads_are_held_for_a_module_that_takes_them(
+        tmp_path) -> None:
+    """The daemon's case: a SIGHUP (or SIGTERM) while numpy and scipy load used to kill
+    the process, which systemd counts as a clean exit (the service stayed down)."""
+    proc = _tool(tmp_path, (
+        '"""Takes its start-up signals."""\n'
+        "import os, signal\n"
+        "TAKES_HELD_SIGNALS = True\n"
+        "os.kill(os.getpid(), signal.SIGHUP)\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "os.kill(os.getpid(), signal.SIGHUP)\n"
+        "def add_arguments(parser):\n    pass\n\n"
+        "def main(args):\n"
+        "    from companion.service.subcommands import take_held_signals\n"
+        "    print(' '.join(signal.Signals(s).name for s in take_held_signals()))\n"
+        "    print(signal.getsignal(signal.SIGHUP) is signal.SIG_DFL)\n"))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split("\n")[:2] == ["SIGHUP SIGTERM", "True"]
+
+
+@pytest.mark.parametrize(("signum", "returncode", "stderr"), [
+    (2, 130, "tool start: interrupted\n"),  # SIGINT: the KeyboardInterrupt, caught as ever
+    (15, -15, ""),  # SIGTERM: the default action, once the module has loaded
+])
+def test_signals_while_any_other_subcommand_loads_act_as_always_once_it_has_loaded(
+        tmp_path, signum: int, returncode: int, stderr: str) -> None:
+    proc = _tool(tmp_path, (
+        '"""Leaves its signals to Python."""\n'
+        "import os, sys\n"
+        f"os.kill(os.getpid(), {signum})\n"
+        "print('loaded', flush=True)\n"
+        "def add_arguments(parser):\n    pass\n\n"
+        "def main(args):\n    print('ran')\n"))
+    assert proc.returncode == returncode, proc.stderr
+    assert proc.stdout == "loaded\n" and proc.stderr == stderr

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -236,6 +237,35 @@ def test_sighup_during_start_up_does_not_kill_the_daemon(tmp_path: Path) -> None
     try:
         assert d.wait_for(lambda: d.log_has("MAVLink signing"), 60), d.stderr
         d.proc.send_signal(signal.SIGHUP)
+        assert d.wait_for(lambda: d.log_has("reload: config"), 60), (d.proc.poll(), d.stderr)
+        assert d.ready() and d.proc.poll() is None
+    finally:
+        rc = d.stop()
+    assert rc == 0, d.stderr
+
+
+def _catches(pid: int, signum: int) -> bool:
+    """The process has a handler for ``signum`` (/proc/PID/status, SigCgt)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return False
+    caught = next(int(line.split()[1], 16) for line in status.splitlines()
+                  if line.startswith("SigCgt:"))
+    return bool(caught >> (signum - 1) & 1)
+
+
+def test_sighup_while_the_daemon_module_loads_does_not_kill_it(tmp_path: Path) -> None:
+    """The first moment the process handles SIGHUP is before numpy, scipy and pymavlink
+    load (half a second): a SIGHUP sent then is held and becomes a reload."""
+    d = DaemonProc(tmp_path, write_config(tmp_path / "c.yaml"), _udpin())
+    try:
+        deadline = time.monotonic() + 60
+        while not _catches(d.proc.pid, signal.SIGHUP) and time.monotonic() < deadline:
+            time.sleep(0.001)
+        maps = Path(f"/proc/{d.proc.pid}/maps").read_text()
+        d.proc.send_signal(signal.SIGHUP)
+        assert "_multiarray_umath" not in maps  # sent while the modules still loaded
         assert d.wait_for(lambda: d.log_has("reload: config"), 60), (d.proc.poll(), d.stderr)
         assert d.ready() and d.proc.poll() is None
     finally:

@@ -31,9 +31,11 @@ from companion.service.engine import Engine
 from companion.service.logsetup import setup_logging
 from companion.service.read_batches import ReadBatches, expected_arrival_us
 from companion.service.stream_rates import StreamRates
+from companion.service.subcommands import take_held_signals
 
 log = logging.getLogger("companion")
 
+TAKES_HELD_SIGNALS = True  # the signals held while this module loaded come to main()
 MAX_SELECT_S = 0.1  # upper bound of a loop pass without input: SIGTERM to exit well < 1 s
 STATUS_NOTIFY_S = 2.0
 REQUEST_EVERY_S = 5.0
@@ -554,6 +556,7 @@ def main(args: argparse.Namespace) -> int:
     # a second or more, and until Daemon.install_signals a SIGHUP would kill the process
     # and a SIGTERM end it without STOPPING. Until then they only set flags: SIGTERM or
     # SIGINT stops right after the step under way, a SIGHUP becomes a reload once running.
+    # Those that came while this module loaded were held for it (``TAKES_HELD_SIGNALS``).
     early = {"stop": False, "reload": False}
 
     def on_early_signal(signum, _frame) -> None:
@@ -561,6 +564,8 @@ def main(args: argparse.Namespace) -> int:
 
     for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(s, on_early_signal)
+    for s in take_held_signals():
+        on_early_signal(s, None)
     setup_logging("info")
     try:
         config = _load(args.config, args)

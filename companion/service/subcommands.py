@@ -6,6 +6,13 @@ module is imported, so ``--help`` stays fast and one subcommand's heavy
 dependencies (JSBSim, matplotlib) never load for another.
 Exit status: 0 success, 1 runtime failure, 2 bad usage, bad input or bad config,
 130 interrupted (Ctrl-C), 141 output pipe closed by its reader.
+
+Loading a subcommand's module (numpy, scipy, pymavlink) takes half a second and more.
+A SIGTERM, SIGINT or SIGHUP in that time is held (``holding_signals``): a module that
+handles them itself (``TAKES_HELD_SIGNALS``, the daemon) gets them with
+``take_held_signals()``; for any other the signal is raised again once it has loaded,
+with the handling it always had. Unheld, a SIGHUP then killed the daemon, and systemd
+counts death by SIGHUP as a clean exit: the service stayed down.
 """
 
 from __future__ import annotations
@@ -36,13 +43,18 @@ def make_main(
                    for name, (_, help_text) in table.items()}
         known, _ = parser.parse_known_args(argv)
         chosen = known.command
-        module = importlib.import_module(table[chosen][0])
-        sp = parsers[chosen]
-        sp.description = module.__doc__
-        sp.add_argument("-h", "--help", action="help", help="show this help message and exit")
-        module.add_arguments(sp)
-        args = parser.parse_args(argv)
         try:
+            with holding_signals():
+                module = importlib.import_module(table[chosen][0])
+            if not getattr(module, "TAKES_HELD_SIGNALS", False):
+                for signum in take_held_signals():
+                    signal.raise_signal(signum)
+            sp = parsers[chosen]
+            sp.description = module.__doc__
+            sp.add_argument("-h", "--help", action="help",
+                            help="show this help message and exit")
+            module.add_arguments(sp)
+            args = parser.parse_args(argv)
             return int(module.main(args) or 0)
         except KeyboardInterrupt:  # before (or outside) a loop that stops cleanly on it
             print(f"{prog} {chosen}: interrupted", file=sys.stderr)
@@ -54,6 +66,34 @@ def make_main(
             return 141  # 128 + SIGPIPE, what a shell reports for it
 
     return main
+
+
+HELD_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+_held: list[int] = []  # held by holding_signals, in the order they came, until taken
+
+
+@contextlib.contextmanager
+def holding_signals() -> Iterator[None]:
+    """While the block runs, SIGTERM, SIGINT and SIGHUP are only noted (``_held``); the
+    handlers before it come back after it. From the main thread only (elsewhere: a
+    no-op, as signals are not ours to handle there)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, lambda signum, _frame: _held.append(signum))
+                for s in HELD_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def take_held_signals() -> list[int]:
+    """The signals ``holding_signals`` held, each once, oldest first; forgotten after."""
+    taken = list(dict.fromkeys(_held))
+    _held.clear()
+    return taken
 
 
 @contextlib.contextmanager
