@@ -169,6 +169,18 @@ def test_bad_value_is_named_with_what_is_allowed(text: str, expected: str) -> No
     assert any(expected in e for e in errors), errors
 
 
+def test_numbers_in_the_messages_read_back_as_numbers_when_copied_into_the_config() -> None:
+    """PyYAML reads 1e-05 as a string: a bound copied from a message into the file must
+    be written 1.0e-05."""
+    errors = _errors("schema_version: 1\nsmoother: {accel_noise_mps2: 1.0e-6, "
+                     "gyro_noise_radps: 1.0e-9, gyro_q: 1.0e+30, accel_q: 1.0e-30}\n")
+    text = " ".join(errors)
+    numbers = re.findall(r"(?<![\w.])\d[\d.]*(?:e[-+]\d+)?", text)
+    assert sum("e" in n for n in numbers) >= 6, text  # bounds and values in exponent form
+    for n in numbers:
+        assert isinstance(yaml.safe_load(f"v: {n}")["v"], int | float), (n, text)
+
+
 def test_missing_schema_version_is_an_error() -> None:
     assert _errors("link: {stale_after_s: 1}") == [
         "<config>: schema_version: missing (this program reads schema_version: 1)"]

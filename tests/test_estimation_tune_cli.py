@@ -116,6 +116,27 @@ def test_bad_input_is_exit_2_without_traceback(argv: list[str], message: str) ->
     assert message in proc.stderr
 
 
+@pytest.mark.slow
+def test_a_q_the_service_would_refuse_is_named_and_not_written(tmp_path: Path) -> None:
+    """A sample signal of 0.001 m/s^2 tunes accel_q below what check-config allows (a
+    filter memory over 1 s): --write used to put it in, and the service refused the file."""
+    target = tmp_path / "companion.yaml"
+    shutil.copy(CONFIG, target)
+    before = target.read_bytes()
+    proc = _tune(*FAST, "--accel-y-max-mps2", "0.001", "--write", str(target))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "the service would refuse smoother.accel_q: must be within [" in proc.stderr
+    assert "gyro_q" not in proc.stderr  # the gyro's q is fine
+    assert f"{target}: not written" in proc.stderr
+    assert target.read_bytes() == before
+    check = subprocess.run([sys.executable, "-m", "companion.service.cli", "check-config",
+                            str(target)], capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stderr
+    # without --write: printed, flagged, exit 0
+    shown = _tune(*FAST, "--accel-y-max-mps2", "0.001")
+    assert shown.returncode == 0 and "would refuse smoother.accel_q" in shown.stderr
+
+
 def test_write_adds_missing_keys_to_the_smoother_block(tmp_path: Path) -> None:
     target = tmp_path / "f16.yaml"
     shutil.copy(ROOT / "config" / "f16.yaml", target)  # a smoother: block without q lines

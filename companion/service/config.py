@@ -190,8 +190,33 @@ def _type_name(value: Any) -> str:
     return "null" if value is None else type(value).__name__
 
 
+def yaml_float_text(text: str) -> str:
+    """A float as Python writes it (``repr``, ``:g``), made one that YAML reads back as the
+    number: PyYAML (YAML 1.1) takes 1e-05 for a string; a float needs a dot (1.0e-05;
+    Python's exponents are signed already). So a value copied from a message works."""
+    return text.replace("e", ".0e") if "e" in text and "." not in text else text
+
+
+def yaml_number(x: float, digits: int = 6) -> str:
+    """``x`` to ``digits`` significant digits (``:g``), as YAML reads it back."""
+    return yaml_float_text(f"{x:.{digits}g}")
+
+
 def _fmt(x: float) -> str:
-    return f"{x:g}" if isinstance(x, float) else str(x)
+    return yaml_number(x) if isinstance(x, float) else str(x)
+
+
+def q_range_error(q: float, noise_key: str, sigma_v: float, imu_rate_hz: float,
+                  order_m: int) -> str | None:
+    """Why the process noise ``q`` cannot be used with the sensor noise ``sigma_v``
+    (the config key ``noise_key``) at ``imu_rate_hz`` (``smoother_q_range``), else None."""
+    q_lo, q_hi = smoother_q_range(sigma_v, imu_rate_hz, order_m)
+    if q_lo <= q <= q_hi:
+        return None
+    return (f"must be within [{yaml_number(q_lo, 4)}, {yaml_number(q_hi, 4)}] with "
+            f"smoother.{noise_key} {_fmt(sigma_v)} and imu.rate_hz {_fmt(imu_rate_hz)} "
+            f"(a filter memory of at most {MAX_LAG_SAMPLES} samples and 1 s, as "
+            f"smoother.lag_samples, and a bandwidth up to imu.rate_hz / 2), got {_fmt(q)}")
 
 
 def _range_text(spec: Field) -> str:
@@ -495,13 +520,9 @@ def _cross_checks(v: dict, name: str, url_name: str | None = None,
                                 ("gyro_q", "gyro_noise_radps", 3)):
         if not ok(f"smoother.{q_key}", f"smoother.{noise_key}", "imu.rate_hz"):
             continue
-        q_lo, q_hi = smoother_q_range(sm[noise_key], imu_hz, m)
-        if not q_lo <= sm[q_key] <= q_hi:
-            err(f"smoother.{q_key}", f"must be within [{q_lo:.4g}, {q_hi:.4g}] with "
-                f"smoother.{noise_key} {_fmt(sm[noise_key])} and imu.rate_hz {_fmt(imu_hz)} "
-                f"(a filter memory of at most {MAX_LAG_SAMPLES} samples and 1 s, as "
-                f"smoother.lag_samples, and a bandwidth up to imu.rate_hz / 2), "
-                f"got {_fmt(sm[q_key])}")
+        why = q_range_error(sm[q_key], noise_key, sm[noise_key], imu_hz, m)
+        if why is not None:
+            err(f"smoother.{q_key}", why)
     # both grids read path_dt_s: decided before the first check can mark it bad
     escape_ok = ok("gpws.escape_search_s", "gpws.escape_delay_step_s",
                    "gpws.escape_duration_s", "gpws.path_dt_s")
@@ -510,8 +531,9 @@ def _cross_checks(v: dict, name: str, url_name: str | None = None,
         steps = gpws_path_steps(g)
         if steps > MAX_PATH_STEPS:
             horizon = gpws_path_horizon_s(g)
-            err("gpws.path_dt_s", f"must be at least {horizon / MAX_PATH_STEPS:.4g} s: the "
-                f"predicted path of {_fmt(horizon)} s (the longest of gpws.caution_lookahead_*"
+            least = yaml_number(horizon / MAX_PATH_STEPS, 4)
+            err("gpws.path_dt_s", f"must be at least {least} s: the predicted path of "
+                f"{_fmt(horizon)} s (the longest of gpws.caution_lookahead_*"
                 f"_s and gpws.escape_search_s + reaction_delay_s) may have at most "
                 f"{MAX_PATH_STEPS} steps, got {_fmt(g['path_dt_s'])} ({steps} steps)")
     if escape_ok:

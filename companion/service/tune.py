@@ -7,7 +7,8 @@ rule and the delay L T for each, and the common lag the service would use.
 Noise levels and the IMU rate come from the flags, else from --config FILE, else
 from the defaults. --write FILE puts the tuned smoother.accel_q and smoother.gyro_q
 into that YAML file in place, changing or adding only those two lines (comments are
-kept).
+kept); a q the service would refuse (outside ``smoother_q_range`` at this noise and
+rate, what check-config enforces) is named and not written.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import yaml
 
 from companion.estimation import tuning
 from companion.params import SmootherParams
+from companion.service.config import q_range_error, yaml_float_text
 
 PROG = "companion tune"
 
@@ -106,7 +108,7 @@ def _noise_from_yaml(path: str) -> dict[str, object]:
 
 def _format_q(q: float) -> str:
     """q to 4 significant digits, written so YAML reads it back as a float."""
-    return repr(float(f"{q:.4g}"))
+    return yaml_float_text(repr(float(f"{q:.4g}")))
 
 
 _UNEDITABLE = ("cannot set accel_q and gyro_q in this layout (a block 'smoother:' at the start "
@@ -259,6 +261,15 @@ def _run(args: argparse.Namespace) -> int:
     print("smoother:")
     print(f"  accel_q: {accel_q}")
     print(f"  gyro_q: {gyro_q}")
+    refused = [f"smoother.{name}_q: {why}" for (name, r, _, _), key, sigma, q in (
+        (rows[0], "accel_noise_mps2", accel_sigma, accel_q),
+        (rows[1], "gyro_noise_radps", gyro_sigma, gyro_q))
+        if (why := q_range_error(float(q), key, float(sigma), float(rate), r.order_m))]
+    for line in refused:
+        print(f"the service would refuse {line}", file=sys.stderr)
+    if args.write and refused:
+        raise UsageError(f"{args.write}: not written (change the sample signal's Y_max or "
+                         "T_car, or the noise)")
     if args.write:
         changes = write_q(args.write, accel_q, gyro_q)
         if not changes:
