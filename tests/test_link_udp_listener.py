@@ -94,3 +94,36 @@ def test_a_udp_listener_answers_at_most_max_peers_the_longest_silent_making_room
         link.close()
         for p in peers:
             p.close()
+
+
+def test_a_peer_our_sends_fail_for_is_named_and_the_other_peers_still_get_them(
+        companion_log: list[str]) -> None:
+    """A ground station whose network went away ("Network is unreachable") used to be
+    skipped in silence. The failing peer here is the broadcast address (sendto refuses
+    it without SO_BROADCAST): a real peer could not give that address, a real send
+    fails for it all the same."""
+    from companion.link.reconnect import ReconnectingLink
+
+    port = free_port()
+    link = ReconnectingLink(f"udpin:127.0.0.1:{port}", source_system=1, source_component=191)
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.settimeout(2.0)
+    try:
+        peer.sendto(b"frame", ("127.0.0.1", port))
+        deadline = time.monotonic() + 2
+        while not link.read(time.monotonic()) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        link.accept_sender()
+        listener = link.link._udp
+        listener._peers = {("255.255.255.255", 14550): time.monotonic(), **listener._peers}
+        link.write(b"out")
+        assert peer.recv(64) == b"out"  # the good peer, tried after the failing one
+        assert link.state == "failing"
+        assert "sending to 255.255.255.255:14550 failed: Permission denied" in link.reason
+        assert any("255.255.255.255:14550" in m for m in companion_log)
+        del listener._peers[("255.255.255.255", 14550)]
+        link.write(b"again")
+        assert peer.recv(64) == b"again" and link.state == "up"
+    finally:
+        link.close()
+        peer.close()

@@ -28,7 +28,7 @@ from pymavlink import mavutil
 
 from companion.link.mav import mavlink  # noqa: F401  (MAVLINK20 before mavutil)
 from companion.link.resolve import numeric_address
-from companion.link.udp_listener import RCVBUF_BYTES, UdpListener
+from companion.link.udp_listener import RCVBUF_BYTES, SEND_BUFFER_FULL, UdpListener
 from companion.link.url import LinkError, LinkUrl, parse_url
 
 __all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
@@ -37,8 +37,6 @@ log = logging.getLogger("companion")
 
 TCP_CONNECT_TIMEOUT_S = 1.0
 STREAMS = ("tcp", "tcpin", "serial")
-# a send that found the socket's buffer full: the packet is dropped, the link is fine
-_FULL = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS)
 
 
 def _listen_error(url: LinkUrl, exc: OSError) -> Exception:
@@ -198,14 +196,19 @@ class Link:
         False if it was dropped whole because the buffer is full (``frames_dropped``).
         Raises OSError, naming the link and the address, when the send failed."""
         if self._udp is not None:
-            self._udp.write(packet)
-            return True
+            try:
+                sent = self._udp.write(packet)
+            except OSError as exc:
+                raise OSError(exc.errno, f"{self.url}: {exc.strerror}") from None
+            if not sent:
+                self.frames_dropped += 1
+            return sent
         if self._stream:
             return self._write_stream(packet)
         try:
             self._conn.port.sendto(packet, self._dest)
         except OSError as exc:
-            if exc.errno in _FULL:
+            if exc.errno in SEND_BUFFER_FULL:
                 self.frames_dropped += 1
                 return False
             raise OSError(f"{self.url}: sending to {self._dest[0]}:{self._dest[1]} failed: "
@@ -245,7 +248,7 @@ class Link:
         except (BlockingIOError, InterruptedError):
             return 0
         except OSError as exc:
-            if exc.errno in _FULL:
+            if exc.errno in SEND_BUFFER_FULL:
                 return 0
             raise OSError(f"{self.url}: send failed: {exc.strerror or exc}") from None
 

@@ -15,8 +15,9 @@ listener never goes down on its own: a peer that went away is a silent link, whi
 engine reports (``Engine.poll``).
 
 Sends: on a stream (TCP, serial) a send that fails means the connection is gone: the
-link goes DOWN at once. On ``udpout`` each send is its own attempt: the link stays open,
-``state`` is "failing" (``reason`` the error, with the address) until one succeeds;
+link goes DOWN at once. On UDP each send is its own attempt: the link stays open,
+``state`` is "failing" (``reason`` the error, with the address: on ``udpin`` the first
+peer it failed for, the others still served) until one succeeds;
 warned at the first failure and then at most every ``WARN_EVERY_S`` with the count. A
 peer that does not read fills the buffer: whole packets are dropped, counted and
 warned the same way (the state stays "up").

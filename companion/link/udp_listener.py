@@ -17,6 +17,7 @@ socket keeps it (``companion.service.read_batches`` lets them wait).
 
 from __future__ import annotations
 
+import errno
 import logging
 import socket
 import struct
@@ -25,6 +26,8 @@ import time
 
 log = logging.getLogger("companion")
 
+# a send that found the socket's buffer full: the packet is dropped, the link is fine
+SEND_BUFFER_FULL = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS)
 MAX_PEERS = 16  # an autopilot, a router, ground stations: far fewer in practice
 RECV_BYTES = 65535
 RCVBUF_BYTES = 1 << 21  # ~10 s of our inputs: a main-loop pause loses nothing
@@ -136,13 +139,26 @@ class UdpListener:
     def has_peer(self) -> bool:
         return bool(self._peers)
 
-    def write(self, packet: bytes) -> None:
+    def write(self, packet: bytes) -> bool:
+        """Send ``packet`` to every peer: True if it went to all, False if a full buffer
+        dropped it for one. A send that failed otherwise (a ground station whose network
+        went away: "Network is unreachable") raises OSError naming that peer, once every
+        peer was tried: the others still get it."""
         send = self._sock.sendto
+        full = False
+        failed: tuple[tuple, OSError] | None = None
         for addr in self._current_peers(time.monotonic()):
             try:
                 send(packet, addr)
-            except OSError:
-                pass  # a full buffer or an unreachable peer: this packet is lost for it
+            except OSError as exc:
+                if exc.errno in SEND_BUFFER_FULL:
+                    full = True
+                elif failed is None:
+                    failed = (addr, exc)
+        if failed is not None:
+            addr, exc = failed
+            raise OSError(exc.errno, f"sending to {_fmt(addr)} failed: {exc.strerror or exc}")
+        return not full
 
     def close(self) -> None:
         self._sock.close()
