@@ -11,7 +11,9 @@ a ``tcpin`` peer that closes is "closed by the peer" as on ``tcp``; a ``udpout``
 ``tcp`` peer's host is looked up once per open (``ReconnectingLink`` does it off the
 main loop and hands in the address); a udpout send that fails raises (reported by
 ``ReconnectingLink``);
-a TCP or serial peer that stops reading gets whole frames or none, never a wait.
+a TCP or serial peer that stops reading gets whole frames or none, never a wait; a
+``tcp`` connect is non-blocking (``connect_async``: ``ReconnectingLink`` polls it), so
+a peer that does not answer holds neither the loop nor a SIGTERM.
 A listen host that does not resolve, or a port that needs privileges, is a ``LinkError``
 (a config error, exit 2); an address that is not this machine's (yet) is an OSError
 (exit 1, restarted). .tlog files are read by ``companion replay``.
@@ -22,6 +24,7 @@ from __future__ import annotations
 import errno
 import logging
 import os
+import select
 import socket
 
 from pymavlink import mavutil
@@ -70,8 +73,9 @@ class Link:
 
     def __init__(self, url: LinkUrl, *, source_system: int, source_component: int,
                  udp_peer_timeout_s: float = 0.0,
-                 address: tuple[str, int] | None = None) -> None:
+                 address: tuple[str, int] | None = None, connect_async: bool = False) -> None:
         self.url = url
+        self.connecting = False  # tcp, connect_async: the connect is still under way
         kwargs = {"source_system": source_system, "source_component": source_component,
                   "dialect": "common",
                   "retries": 0}  # tcp: one connect attempt, no sleeps (reconnect.py retries)
@@ -101,14 +105,19 @@ class Link:
                 except socket.gaierror as exc:
                     raise OSError(f"{url}: cannot resolve {host}: {exc.strerror}") from None
             self._dest = (address[0], int(address[1]))
+        if url.scheme == "tcp":
+            self._conn = _TcpClient(url, self._dest)
+            self.connecting = True
+            if not connect_async and not self.wait_connected(TCP_CONNECT_TIMEOUT_S):
+                self._conn.close()
+                raise OSError(f"{url}: cannot open: no answer in {TCP_CONNECT_TIMEOUT_S:g} s")
+            return
         old_timeout = socket.getdefaulttimeout()
         try:
             if url.scheme == "serial":
                 self._conn = mavutil.mavlink_connection(url.target, baud=url.baud, **kwargs)
             else:
-                # a TCP connect to a host that does not answer must not stall the loop
-                # (and the watchdog) for the kernel's ~2 min: pymavlink's socket takes this
-                socket.setdefaulttimeout(TCP_CONNECT_TIMEOUT_S if url.scheme == "tcp" else None)
+                socket.setdefaulttimeout(None)
                 target = str(url) if self._dest is None else \
                     f"{url.scheme}:{self._dest[0]}:{self._dest[1]}"
                 self._conn = mavutil.mavlink_connection(target, **kwargs)
@@ -133,6 +142,22 @@ class Link:
 
     def fileno(self) -> int:
         return self._udp.fileno() if self._udp is not None else self._conn.fd
+
+    def wait_connected(self, timeout_s: float) -> bool:
+        """tcp: True once the connect completed (at once for the other links), False if
+        it is still under way after ``timeout_s`` (0: just ask). Raises OSError naming
+        the link when the connect failed (refused, unreachable)."""
+        if not self.connecting:
+            return True
+        sock = self._conn.port
+        _, writable, _ = select.select([], [sock], [], timeout_s)
+        if not writable:
+            return False
+        err = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+        if err:
+            raise OSError(f"{self.url}: cannot open: {os.strerror(err)}")
+        self.connecting = False
+        return True
 
     def read(self) -> bytes:
         """Waiting bytes, b"" if none. Raises OSError when the link is gone: a serial
@@ -199,7 +224,7 @@ class Link:
             try:
                 sent = self._udp.write(packet)
             except OSError as exc:
-                raise OSError(exc.errno, f"{self.url}: {exc.strerror}") from None
+                raise OSError(f"{self.url}: {exc.strerror}") from None
             if not sent:
                 self.frames_dropped += 1
             return sent
@@ -262,8 +287,32 @@ class Link:
             pass
 
 
+class _TcpClient:
+    """The ``tcp`` transport: a non-blocking socket and its connect, begun here and
+    finished by ``Link.wait_connected``, so that a peer that does not answer never holds
+    the loop (pymavlink's connect blocks; a SIGTERM then waited for it)."""
+
+    def __init__(self, url: LinkUrl, address: tuple[str, int]) -> None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        err = sock.connect_ex(address)
+        if err not in (0, errno.EINPROGRESS):
+            sock.close()
+            raise OSError(f"{url}: cannot open: {os.strerror(err)}")
+        self.port = sock
+        self.fd = sock.fileno()
+
+    def close(self) -> None:
+        self.port.close()
+
+
 def open_link(url: str, *, source_system: int, source_component: int,
-              udp_peer_timeout_s: float = 0.0, address: tuple[str, int] | None = None) -> Link:
-    """``Link`` of ``url``; ``address``: the udpout or tcp peer's host already looked up."""
+              udp_peer_timeout_s: float = 0.0, address: tuple[str, int] | None = None,
+              connect_async: bool = False) -> Link:
+    """``Link`` of ``url``; ``address``: the udpout or tcp peer's host already looked up;
+    ``connect_async``: a tcp link comes back ``connecting`` (``Link.wait_connected``)
+    instead of waiting up to TCP_CONNECT_TIMEOUT_S for its peer."""
     return Link(parse_url(url), source_system=source_system, source_component=source_component,
-                udp_peer_timeout_s=udp_peer_timeout_s, address=address)
+                udp_peer_timeout_s=udp_peer_timeout_s, address=address,
+                connect_async=connect_async)

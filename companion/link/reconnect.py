@@ -9,8 +9,9 @@ step). While DOWN, ``fileno()`` is None so the caller's select() sleeps until
 delivered data. A TCP or serial link that is not there at start is retried the same
 way (``WAITED_FOR_AT_START``; also ``udpout``, whose host may not resolve yet). A
 ``udpout`` or ``tcp`` peer named by a host name is looked up before each open in a
-thread (``companion.link.resolve``): the link is DOWN "looking up" meanwhile and the
-loop runs on, pinging the watchdog and answering signals. A UDP
+thread (``companion.link.resolve``), and a ``tcp`` connect completes in the kernel
+while ``poll`` asks every ``CONNECT_POLL_S`` (up to TCP_CONNECT_TIMEOUT_S): the link is
+DOWN meanwhile and the loop runs on, pinging the watchdog and answering signals. A UDP
 listener never goes down on its own: a peer that went away is a silent link, which the
 engine reports (``Engine.poll``).
 
@@ -31,7 +32,7 @@ import socket
 import time
 from collections.abc import Callable
 
-from companion.link.connection import STREAMS, Link, open_link
+from companion.link.connection import STREAMS, TCP_CONNECT_TIMEOUT_S, Link, open_link
 from companion.link.resolve import LOOKUP_POLL_S, HostLookup, numeric_address
 from companion.link.url import LinkError, parse_url
 
@@ -40,6 +41,7 @@ log = logging.getLogger("companion")
 # Links that may come up after us (a mavlink-router's TCP server, a USB serial adapter
 # still enumerating): not there at start, they are retried like a lost one
 WAITED_FOR_AT_START = ("tcp", "serial", "udpout")
+CONNECT_POLL_S = 0.01  # how often a TCP connect under way is asked whether it completed
 WARN_EVERY_S = 10.0  # repeated send failures and drops: one warning per this, with a count
 
 
@@ -109,16 +111,20 @@ class ReconnectingLink:
         self._host: tuple[str, int] | None = None
         self._lookup: HostLookup | None = None
         self._abandoned: HostLookup | None = None  # timed out, its thread still blocked
+        self._connecting: Link | None = None  # tcp: opened, its connect under way
+        self._connect_deadline_s = 0.0
         self.link: Link | None = None
         if self.url.scheme in ("udpout", "tcp"):
             host, _, port = self.url.target.rpartition(":")
             if numeric_address(host, int(port)) is None:
                 self._host = (host, int(port))
+            if self._host is not None or self.url.scheme == "tcp":  # opened by poll()
                 self.state = "down"
-                self.reason = f"looking up {host}"
+                self.reason = f"looking up {host}" if self._host else "connecting"
                 self.next_attempt_s = time.monotonic()
-                log.info("link %s: looking up %s", self.url, host)
-                self._changed(f"link {self.url}: looking up {host}")
+                self._changed(f"link {self.url}: {self.reason}")
+                if self._host is not None:
+                    log.info("link %s: looking up %s", self.url, host)
                 return
         try:
             self.link = opener(url, **self._kw)
@@ -177,9 +183,10 @@ class ReconnectingLink:
             self._send_works(time.monotonic())
 
     def close(self) -> None:
-        if self.link is not None:
-            self.link.close()
-            self.link = None
+        for link in (self.link, self._connecting):
+            if link is not None:
+                link.close()
+        self.link = self._connecting = None
 
     # --- state --------------------------------------------------------------------
 
@@ -248,31 +255,28 @@ class ReconnectingLink:
         if self.link is not None or now_s < self.next_attempt_s:
             return False
         try:
-            kw = self._kw
-            if self._host is not None:
-                address = self._looked_up(now_s)
-                if address is None:  # still looking: ask again soon, the loop runs on
-                    self.next_attempt_s = now_s + LOOKUP_POLL_S
-                    return False
-                kw = {**kw, "address": address}
-            self.link = self._opener(self._url, **kw)
+            link = self._open(now_s)
         except (OSError, LinkError) as exc:  # LinkError: a listen address gone meanwhile
             self.failed_attempts += 1
             delay = self.backoff.next_delay_s()
             self.next_attempt_s = now_s + delay
             self.reason = str(exc)
-            if self.backoff.attempts <= 3 or self.backoff.attempts % 10 == 0:
+            if self.lost_at_s is None and self.failed_attempts == 1:
+                log.warning("link %s not there at start: %s; next attempt in %.2f s",
+                            self.url, exc, delay)
+            elif self.backoff.attempts <= 3 or self.backoff.attempts % 10 == 0:
                 log.warning("link %s: %s attempt %d failed: %s; next in %.2f s", self.url,
                             "open" if self.lost_at_s is None else "reconnect",
                             self.backoff.attempts, exc, delay)
             self._changed(f"link {self.url} down ({exc}); retry in {delay:.1f} s")
             return False
+        if link is None:  # a lookup or a connect under way: asked again soon
+            return False
+        self.link = link
         self.state = "up"
         self.reason = ""
         self.next_attempt_s = float("inf")
         self._fresh = True
-        if self._host is not None:
-            log.info("link %s: %s is %s", self.url, self._host[0], kw["address"][0])
         if self.lost_at_s is None:  # the first open, after the lookup: not a reconnect
             self._changed(f"link {self.url} up")
             return True
@@ -283,6 +287,42 @@ class ReconnectingLink:
                  "" if self.backoff.attempts == 1 else "s")
         self._changed(f"link {self.url} reconnected")
         return True
+
+    def _open(self, now_s: float) -> Link | None:
+        """One step of opening: the open link, or None while its host's lookup or its
+        TCP connect is under way (``next_attempt_s`` then says when to ask again).
+        Raises OSError (or LinkError) when this attempt failed."""
+        pending = self._connecting
+        if pending is None:
+            kw = self._kw
+            if self._host is not None:
+                address = self._looked_up(now_s)
+                if address is None:  # still looking: ask again soon, the loop runs on
+                    self.next_attempt_s = now_s + LOOKUP_POLL_S
+                    return None
+                log.info("link %s: %s is %s", self.url, self._host[0], address[0])
+                kw = {**kw, "address": address}
+            if self.url.scheme == "tcp":
+                kw = {**kw, "connect_async": True}
+            pending = self._opener(self._url, **kw)
+            if not getattr(pending, "connecting", False):
+                return pending
+            self._connecting = pending
+            self._connect_deadline_s = now_s + TCP_CONNECT_TIMEOUT_S
+        try:
+            done = pending.wait_connected(0.0)
+            if not done and now_s >= self._connect_deadline_s:
+                raise OSError(f"{self.url}: cannot open: no answer in "
+                              f"{TCP_CONNECT_TIMEOUT_S:g} s")
+        except OSError:
+            self._connecting = None
+            pending.close()
+            raise
+        if not done:
+            self.next_attempt_s = now_s + CONNECT_POLL_S
+            return None
+        self._connecting = None
+        return pending
 
     def _looked_up(self, now_s: float) -> tuple[str, int] | None:
         """The peer's address once its lookup answered, None while it runs; raises

@@ -1,4 +1,5 @@
-"""A link that names its peer by a host name is looked up off the main loop.
+"""A link that names its peer by a host name is looked up off the main loop, and a
+TCP connect completes in the kernel while the loop runs on.
 
 A name server that does not answer kept ``getaddrinfo`` (and with it the loop, the
 watchdog pings and SIGTERM) blocked for 10 s and more. The hanging resolver below is
@@ -100,7 +101,8 @@ def test_a_lookup_that_hangs_leaves_the_loop_running_and_times_out_into_the_back
         # the next attempt starts no second lookup beside the one still blocked
         assert link.poll(link.next_attempt_s) is False
         assert "still waiting for the name server" in link.reason and len(calls) == 1
-        assert any("open attempt 1 failed" in m for m in companion_log)
+        assert any("not there at start" in m and "no answer from the name server" in m
+                   for m in companion_log)
         release.set()  # the name server answers at last
         deadline = time.monotonic() + 10
         while link.link is None and time.monotonic() < deadline:
@@ -141,3 +143,68 @@ def test_the_daemon_connects_to_a_tcp_peer_named_by_host_name(tmp_path: Path) ->
         assert d.stop() == 0
         srv.close()
     assert "Traceback" not in "\n".join(d.stderr)
+
+
+def _unanswering_server() -> tuple[socket.socket, list[socket.socket]]:
+    """A listening socket whose accept queue is full: Linux drops the SYN of a further
+    connect, which then waits as for a host that does not answer."""
+    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(0)
+    fillers = []
+    for _ in range(2):
+        c = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        c.setblocking(False)
+        c.connect_ex(srv.getsockname())
+        fillers.append(c)
+    time.sleep(0.1)
+    return srv, fillers
+
+
+def test_a_tcp_peer_that_does_not_answer_is_waited_for_without_holding_the_loop(
+        companion_log: list[str]) -> None:
+    """pymavlink's connect blocked the loop up to its 1 s timeout, each attempt; a SIGTERM
+    waited for it. Now each poll only asks the kernel."""
+    srv, fillers = _unanswering_server()
+    link = ReconnectingLink(f"tcp:127.0.0.1:{srv.getsockname()[1]}", initial_s=0.1,
+                            max_s=0.2, **KW)
+    try:
+        t = time.monotonic()
+        assert link.poll(t) is False and link.link is None
+        assert link.state == "down" and link.failed_attempts == 0  # under way, not failed
+        assert link.next_attempt_s <= t + 0.05
+        assert link.poll(t + 1.1) is False  # past TCP_CONNECT_TIMEOUT_S
+        assert link.failed_attempts == 1 and "no answer in 1 s" in link.reason
+        assert any("not there at start" in m for m in companion_log)
+        for c in fillers:  # the server takes its queue: the next attempt gets through
+            c.close()
+        srv.setblocking(False)
+        while True:
+            try:
+                srv.accept()[0].close()
+            except BlockingIOError:
+                break
+        srv.listen(8)
+        deadline = time.monotonic() + 10
+        while link.link is None and time.monotonic() < deadline:
+            link.poll(max(time.monotonic(), link.next_attempt_s))
+            time.sleep(0.005)
+        assert link.state == "up", link.reason
+    finally:
+        link.close()
+        srv.close()
+        for c in fillers:
+            c.close()
+
+
+def test_a_refused_tcp_connect_is_a_failed_attempt_naming_the_reason() -> None:
+    port = free_port(socket.SOCK_STREAM)
+    link = ReconnectingLink(f"tcp:127.0.0.1:{port}", **KW)
+    try:
+        deadline = time.monotonic() + 5
+        while link.failed_attempts == 0 and time.monotonic() < deadline:
+            link.poll(max(time.monotonic(), link.next_attempt_s))
+            time.sleep(0.005)
+        assert link.reason == f"tcp:127.0.0.1:{port}: cannot open: Connection refused"
+    finally:
+        link.close()
