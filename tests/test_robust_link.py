@@ -364,7 +364,8 @@ def test_a_tcp_autopilot_that_comes_up_after_us_is_waited_for(tmp_path: Path) ->
     server = None
     try:
         assert d.wait_for(d.ready, 20), "\n".join(d.stderr)
-        assert d.log_has("not there at start")
+        # the first connect is the main loop's, after READY: the loop never waits on it
+        assert d.wait_for(lambda: d.log_has("not there at start"), 5), "\n".join(d.stderr)
         time.sleep(1.0)
         assert d.proc.poll() is None
         assert any("down" in s.lower() for s in d.statuses())
