@@ -36,8 +36,9 @@ Intrinsic variables, ``PredictionParams.intrinsics``:
     K_W stays 1 in steady flight; ``jerk_mps3`` reports this switch value.
   * Far out (the helix part of the blend): the settling turn of
     ``companion.prediction.intrinsics`` (a turn about the vertical, Eq. 3, whose heading
-    rate goes from the path's rate to the body's with the path lag, the flight-path
-    rate fading), from the averages with weight K_W times exp(-(tilt/AXIS_TILT_RAD)^2)
+    and flight-path angle rates go from the path's rates to the body's with the path
+    lag: a pull-up the attitude has stopped fades, a push-over it keeps flying is
+    kept), from the averages with weight K_W times exp(-(tilt/AXIS_TILT_RAD)^2)
     of the averaged Frenet helix axis' tilt from the vertical, the rest from the
     instantaneous values plus the heading-rate trend. Near (transients): the series,
     its weight (1 - K_W) fading as 1/(1 + (h/SERIES_HORIZON_S)^4) with the horizon: a

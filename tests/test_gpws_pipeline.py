@@ -8,9 +8,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_pipeline_flight import SteadyTurn, feed, samples
+from test_pipeline_flight import SteadyPushOver, SteadyTurn, feed, samples
 
-from companion.params import PipelineParams
+from companion.params import PipelineParams, PredictionParams
 from companion.pipeline import Pipeline
 from companion.samples import Alert, Status
 from companion.terrain import FlatTerrain, GpwsParams, GroundProximity, NedTerrain, mode1_level
@@ -71,6 +71,26 @@ def test_dive_into_flat_terrain_raises_caution_then_warning_with_their_lead_time
         assert r.gpws["min_clearance_m"] < gp.clearance_buffer_m
         assert r.gpws["terrain_ok"] is True
     assert all(r.alert is Alert.WARNING for r in preds if r.t0_us * 1e-6 > t_warning)
+
+
+def test_a_push_over_held_into_the_terrain_is_warned_as_early_in_gyro_as_in_paper_mode() -> None:
+    """A wings-level push-over at -0.04 rad/s from level flight 600 m above flat terrain
+    (the ground at t = 76.1 s). Gyro mode faded the descent's growth within its 1 s path
+    lag and warned 5 s after paper mode, whose helix is this circle."""
+    flight = SteadyPushOver(path_rate_radps=-0.04, pos0_ned_m=(0.0, 0.0, ORIGIN[2] - 600.0))
+    t_impact = 60.0 + math.acos(1.0 - 600.0 * 0.04 / flight.speed_mps) / 0.04
+    stream = samples(flight, 59.0, 16.0)
+    first = {}
+    for mode in ("paper", "gyro"):
+        p = Pipeline(PipelineParams(imu_offset_body_m=flight.imu_offset_body_m,
+                                    prediction=PredictionParams(intrinsics=mode)),
+                     NedTerrain(FlatTerrain(0.0)))
+        assert p.push_origin(*ORIGIN)
+        preds = feed(p, stream)
+        first[mode] = (_first(preds, Alert.CAUTION), _first(preds, Alert.WARNING))
+    assert first["paper"][0] is not None and t_impact - first["paper"][0] > 14.0, first
+    for paper_s, gyro_s in zip(first["paper"], first["gyro"], strict=True):
+        assert gyro_s is not None and abs(gyro_s - paper_s) <= 0.06, first  # one output
 
 
 @pytest.mark.parametrize("turn", [

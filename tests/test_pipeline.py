@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_pipeline_flight import SteadyTurn, feed, samples
+from test_pipeline_flight import SteadyPushOver, SteadyTurn, feed, samples
 
 from companion.params import ConeParams, PipelineParams, PredictionParams
 from companion.pipeline import Pipeline
@@ -59,6 +59,24 @@ def test_steady_turn_predictions_match_the_analytic_future(turn: SteadyTurn, mod
         R = R_ned_from_body(turn.euler(np.array([o.t0_us * 1e-6]))[0])
         assert np.max(np.abs(o.pred_body_m @ R.T + o.pos_ned_m - o.pred_ned_m)) < 1e-6
         assert o.cones_ned_m.shape == (2, 4, 5, 3) and np.all(np.isfinite(o.cones_ned_m))
+
+
+@pytest.mark.parametrize("mode", ["paper", "gyro"])
+@pytest.mark.parametrize("rate", [-0.04, 0.04], ids=["push_over", "pull_up"])
+def test_a_steady_push_over_or_pull_up_is_predicted_on_its_vertical_circle(
+        mode: str, rate: float) -> None:
+    """The body pitching with the path for good: gyro mode faded gamma' within its 1 s
+    path lag, and put a held push-over 40 m above its path at 5 s, 190 m at 10 s (the
+    ground-proximity warning 5 s late)."""
+    flight = SteadyPushOver(path_rate_radps=rate)
+    p = Pipeline(_params(flight, mode, horizons_s=(1.0, 2.0, 5.0, 10.0, 15.0)))
+    outs = [o for o in _run(p, samples(flight, 59.0, 3.0)) if o.status is Status.OK]
+    assert len(outs) >= 30
+    for o in outs:
+        t = o.t0_us * 1e-6 + o.horizons_s
+        err = np.linalg.norm(o.pred_ned_m - flight.position(t), axis=1)
+        assert np.max(err / (flight.speed_mps * o.horizons_s)) < 1e-6, err
+        assert o.kw == 1.0
 
 
 def test_status_is_settling_then_ok_at_the_output_rate() -> None:

@@ -1,4 +1,5 @@
-"""An exact steady climbing (or descending, level) turn of a rigid body, for the pipeline.
+"""An exact steady climbing (or descending, level) turn of a rigid body, for the pipeline
+(and an exact steady push-over, ``SteadyPushOver``).
 
 The c.g. flies a helix about a vertical axis at heading rate ``turn_rate_radps``
 (positive: right turn), horizontal speed ``speed_h_mps`` and climb rate
@@ -15,6 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 
 from companion.geometry.rotations import R_ned_from_body
 from companion.samples import AttitudeSample, ImuSample, PositionSample
@@ -98,6 +100,51 @@ class SteadyTurn:
         return k1, k2
 
 
+@dataclass(frozen=True)
+class SteadyPushOver:
+    """A vertical circle, wings level, heading north: the flight-path angle changes at the
+    constant rate ``path_rate_radps`` (negative: a push-over, the nose going down) and
+    the body pitches with the path at the angle of attack ``alpha_rad``. Same interface
+    as ``SteadyTurn`` (while |gamma + alpha| < 90 deg)."""
+
+    path_rate_radps: float = -0.04
+    speed_mps: float = 120.0
+    gamma0_rad: float = 0.0
+    alpha_rad: float = math.radians(2.0)
+    imu_offset_body_m: tuple[float, float, float] = (3.0, 0.0, 0.0)
+    pos0_ned_m: tuple[float, float, float] = (0.0, 0.0, -1000.0)
+    t_ref_s: float = 60.0  # time at which the flight-path angle is gamma0 and the position pos0
+
+    def _gamma(self, t_s) -> np.ndarray:
+        return self.gamma0_rad + self.path_rate_radps * (np.asarray(t_s, float) - self.t_ref_s)
+
+    def position(self, t_s: np.ndarray) -> np.ndarray:
+        g, g0, r = self._gamma(t_s), self.gamma0_rad, self.speed_mps / self.path_rate_radps
+        z = np.zeros_like(g)
+        return np.stack([r * (np.sin(g) - math.sin(g0)), z, r * (np.cos(g) - math.cos(g0))],
+                        axis=-1) + np.asarray(self.pos0_ned_m)
+
+    def velocity(self, t_s: np.ndarray) -> np.ndarray:
+        g = self._gamma(t_s)
+        return self.speed_mps * np.stack([np.cos(g), np.zeros_like(g), -np.sin(g)], axis=-1)
+
+    def acceleration(self, t_s: np.ndarray) -> np.ndarray:
+        g, c = self._gamma(t_s), self.speed_mps * self.path_rate_radps
+        return np.stack([-c * np.sin(g), np.zeros_like(g), -c * np.cos(g)], axis=-1)
+
+    def euler(self, t_s: np.ndarray) -> np.ndarray:
+        g = self._gamma(t_s)
+        z = np.zeros_like(g)
+        return np.stack([z, g + self.alpha_rad, z], axis=-1)
+
+    def gyro(self, t_s: np.ndarray) -> np.ndarray:
+        t = np.asarray(t_s, float)
+        return np.stack([np.zeros_like(t), np.full_like(t, self.path_rate_radps),
+                         np.zeros_like(t)], axis=-1)
+
+    specific_force = SteadyTurn.specific_force
+
+
 def samples(turn: SteadyTurn, t_start_s: float, duration_s: float, imu_rate_hz: float = 200.0,
             state_rate_hz: float = 50.0) -> list:
     """Interleaved samples in time order: ('imu'|'att'|'pos', sample). State messages come
@@ -133,14 +180,24 @@ def feed(pipeline, stream, skip=lambda kind, s: False) -> list:
     return out
 
 
-def test_generator_velocity_and_acceleration_are_derivatives_of_position() -> None:
-    turn = SteadyTurn()
+@pytest.mark.parametrize("flight", [SteadyTurn(), SteadyPushOver()], ids=["turn", "push_over"])
+def test_generator_velocity_and_acceleration_are_derivatives_of_the_position(flight) -> None:
     t = np.linspace(55.0, 65.0, 11)
     h = 1e-4
-    dp = (turn.position(t + h) - turn.position(t - h)) / (2 * h)
-    dv = (turn.velocity(t + h) - turn.velocity(t - h)) / (2 * h)
-    assert np.max(np.abs(dp - turn.velocity(t))) < 1e-5
-    assert np.max(np.abs(dv - turn.acceleration(t))) < 1e-6
+    dp = (flight.position(t + h) - flight.position(t - h)) / (2 * h)
+    dv = (flight.velocity(t + h) - flight.velocity(t - h)) / (2 * h)
+    assert np.max(np.abs(dp - flight.velocity(t))) < 1e-5
+    assert np.max(np.abs(dv - flight.acceleration(t))) < 1e-6
+
+
+def test_push_over_body_rates_match_the_attitude_rotation() -> None:
+    flight = SteadyPushOver()
+    t = np.array([60.0, 63.0])
+    h = 1e-5
+    R0, Rp, Rm = (R_ned_from_body(flight.euler(t + d)) for d in (0.0, h, -h))
+    W = np.einsum("nji,njk->nik", R0, (Rp - Rm) / (2 * h))  # R^T R' = [w]x
+    assert np.max(np.abs(np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], -1)
+                         - flight.gyro(t))) < 1e-8
 
 
 def test_generator_body_rates_match_the_attitude_rotation() -> None:

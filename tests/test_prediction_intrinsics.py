@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from companion.geometry.rotations import R_ned_from_body, turn_rate_radps
+from companion.geometry.rotations import R_ned_from_body, pitch_rate_radps, turn_rate_radps
 from companion.prediction.baselines import circular_continuation
 from companion.prediction.intrinsics import (
     GyroIntrinsics,
     HorizonGrid,
     SplitTurns,
     SteadyAverage,
-    carried_heading_rate,
+    carried_path_rates,
     heading_rate_trend,
     path_rates,
     settling_path,
@@ -26,7 +26,7 @@ from companion.prediction.intrinsics import (
 H = np.array([0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 22.0])
 
 
-def _dense_reference(vel, cp, gp, cb, cbd, trend_s, lag_s, h, n=400_000):
+def _dense_reference(vel, cp, gp, cb, cbd, trend_s, lag_s, h, n=400_000, gb=0.0):
     """The settling-turn model integrated by the trapezoid rule on a very fine grid."""
     vn, ve, vd = vel
     vh = math.hypot(vn, ve)
@@ -36,7 +36,7 @@ def _dense_reference(vel, cp, gp, cb, cbd, trend_s, lag_s, h, n=400_000):
     chi = math.atan2(ve, vn) + cb * tau + (cp - cb) * f
     if cbd:
         chi += cbd * trend_s * (tau - trend_s * -np.expm1(-tau / trend_s))
-    gam = math.atan2(-vd, vh) + gp * f
+    gam = math.atan2(-vd, vh) + gb * tau + (gp - gb) * f
     tan = np.stack([np.cos(gam) * np.cos(chi), np.cos(gam) * np.sin(chi), -np.sin(gam)], 1)
     pos = np.zeros_like(tan)
     pos[1:] = np.cumsum(0.5 * np.diff(tau)[:, None] * (tan[1:] + tan[:-1]), axis=0)
@@ -57,21 +57,22 @@ def test_settling_turn_with_body_and_path_agreeing_is_the_vertical_axis_helix(ve
     assert np.all(np.einsum("ij,ij->i", tan, dref) > 0)
 
 
-@pytest.mark.parametrize(("cp", "gp", "cb", "cbd", "trend_s", "tol"), [
-    (0.20, 0.0, 0.25, 0.0, 0.5, 2e-7),        # heading rate still converging to the body's
-    (0.25, 0.004, 0.25, 0.0, 0.5, 2e-7),      # a decaying pull-up
-    (-0.05, -0.01, 0.10, 0.03, 0.5, 1e-6),    # a reversal with its heading-rate trend
-    (0.6, 0.02, -0.4, -0.2, 0.5, 1e-5),       # a hard reversal of a slow aircraft
-    (0.6, 0.02, -0.4, -0.2, 0.01, 1e-5),      # ... whose roll is about to stop
+@pytest.mark.parametrize(("cp", "gp", "cb", "cbd", "trend_s", "gb", "tol"), [
+    (0.20, 0.0, 0.25, 0.0, 0.5, 0.0, 2e-7),      # heading rate still converging to the body's
+    (0.25, 0.004, 0.25, 0.0, 0.5, 0.0, 2e-7),    # a decaying pull-up
+    (0.0, -0.03, 0.0, 0.0, 0.5, -0.04, 2e-7),    # a push-over the body steepens
+    (-0.05, -0.01, 0.10, 0.03, 0.5, 0.0, 1e-6),  # a reversal with its heading-rate trend
+    (0.6, 0.02, -0.4, -0.2, 0.5, 0.01, 1e-5),    # a hard reversal of a slow aircraft
+    (0.6, 0.02, -0.4, -0.2, 0.01, 0.0, 1e-5),    # ... whose roll is about to stop
 ])
-def test_settling_turn_matches_a_dense_integration_of_its_model(cp, gp, cb, cbd, trend_s,
+def test_settling_turn_matches_a_dense_integration_of_its_model(cp, gp, cb, cbd, trend_s, gb,
                                                                  tol) -> None:
     """Simpson panels of 0.25 s (177 points to 22 s) against 400,000 trapezoid steps."""
     vel = np.array([110.0, -40.0, -8.0])
     grid = HorizonGrid(H)
     assert grid.tau_s.size == 2 * 4 * 22 + 1
-    d, _ = settling_turn(grid, vel, cp, gp, cb, cbd, trend_s)
-    ref = _dense_reference(vel, cp, gp, cb, cbd, trend_s, grid.path_lag_s, H)
+    d, _ = settling_turn(grid, vel, cp, gp, cb, cbd, trend_s, gb)
+    ref = _dense_reference(vel, cp, gp, cb, cbd, trend_s, grid.path_lag_s, H, gb=gb)
     s = np.linalg.norm(vel) * H
     assert np.max(np.linalg.norm(d - ref, axis=1) / s) < tol
 
@@ -83,10 +84,10 @@ def test_a_split_path_and_a_blend_of_two_turns_agree_with_their_parts() -> None:
     grid = HorizonGrid(H)
     split = SplitTurns(grid, int(np.sum(H <= 3.0)))
     s = np.linalg.norm(vel) * H[:, None]
-    for turns, weights in ((((0.2, 0.0, 0.25, 0.0, 0.5),), (1.0,)),
-                           (((0.2, 0.004, 0.25, 0.0, 0.5), (-0.05, -0.01, 0.1, 0.03, 0.3)),
-                            (0.3, 0.7)),
-                           (((0.25, 0.0, 0.25, 0.0, 0.5), (0.1, 0.0, 0.2, 0.0, 0.5)),
+    for turns, weights in ((((0.2, 0.0, 0.25, 0.0, 0.5, 0.0),), (1.0,)),
+                           (((0.2, 0.004, 0.25, 0.0, 0.5, 0.0),
+                             (-0.05, -0.01, 0.1, 0.03, 0.3, -0.02)), (0.3, 0.7)),
+                           (((0.25, 0.0, 0.25, 0.0, 0.5, 0.0), (0.1, 0.0, 0.2, 0.0, 0.5, 0.0)),
                             (0.6, 0.4))):
         d, t = settling_path(grid, vel, turns, weights)
         dn, tn = split.near(vel, turns, weights).copy()
@@ -107,17 +108,31 @@ def test_a_split_path_and_a_blend_of_two_turns_agree_with_their_parts() -> None:
     with pytest.raises(ValueError, match="n_near"):
         SplitTurns(grid, 0)
     with pytest.raises(ValueError, match="weights"):
-        settling_path(grid, vel, ((0.2, 0.0, 0.25, 0.0, 0.5),), (0.5, 0.5))
+        settling_path(grid, vel, ((0.2, 0.0, 0.25, 0.0, 0.5, 0.0),), (0.5, 0.5))
 
 
-def test_settling_turn_fades_the_flight_path_rate_instead_of_looping() -> None:
+def test_settling_turn_fades_a_flight_path_rate_the_body_does_not_fly() -> None:
     vel = np.array([122.0, 0.0, 0.0])
-    gp = 0.01  # rad/s: a pull-up that settles with the path lag
+    gp = 0.01  # rad/s: a pull-up the attitude has stopped: settles with the path lag
     grid = HorizonGrid(H)
     _, tan = settling_turn(grid, vel, 0.0, gp, 0.0)
     gamma = np.arcsin(-tan[:, 2])
     np.testing.assert_allclose(gamma, gp * grid.path_lag_s * -np.expm1(-H / grid.path_lag_s),
                                rtol=1e-12, atol=1e-15)
+
+
+def test_settling_turn_keeps_a_push_over_the_body_keeps_flying() -> None:
+    """The body pitching with the path (gamma'_b = gamma'_p): the vertical circle, whose
+    tangent turns at gamma' for good (a faded gamma' stopped the dive within ~1 s)."""
+    vel = np.array([122.0, 0.0, 0.0])
+    gp = -0.04
+    grid = HorizonGrid(H)
+    d, tan = settling_turn(grid, vel, 0.0, gp, 0.0, path_angle_rate_body=gp)
+    np.testing.assert_allclose(np.arcsin(-tan[:, 2]), gp * H, rtol=1e-12, atol=1e-15)
+    radius = 122.0 / abs(gp)
+    circle = np.stack([radius * np.sin(abs(gp) * H), np.zeros_like(H),
+                       radius * (1.0 - np.cos(gp * H))], axis=1)
+    assert np.max(np.linalg.norm(d - circle, axis=1) / (122.0 * H)) < 1e-8
 
 
 def test_path_rates_of_a_climbing_turn_and_a_pull_up() -> None:
@@ -172,26 +187,44 @@ def test_heading_rate_trend_matches_finite_differences_of_the_heading_rate() -> 
     assert phi_dd == pytest.approx(dw[0])
 
 
-def test_carried_heading_rate_is_the_turn_rate_in_a_turn_and_zero_in_a_roll_about_v() -> None:
-    # a steady coordinated turn, climbing: the body turns about the vertical at the turn rate
+def test_carried_rates_are_the_turn_rate_in_a_turn_and_zero_in_a_roll_about_v() -> None:
+    # a steady coordinated turn, climbing: the body turns about the vertical at the turn
+    # rate, which carries the heading and leaves the flight-path angle alone
     w_turn, speed, gam = 0.2, 120.0, 0.1
     for chi in (0.3, 2.0, -2.8):
         vel = speed * np.array([math.cos(gam) * math.cos(chi), math.cos(gam) * math.sin(chi),
                                 -math.sin(gam)])
-        assert carried_heading_rate(vel, (0.0, 0.0, w_turn)) == pytest.approx(w_turn,
-                                                                                rel=1e-12)
+        chi_b, gam_b = carried_path_rates(vel, (0.0, 0.0, w_turn))
+        assert chi_b == pytest.approx(w_turn, rel=1e-12) and abs(gam_b) < 1e-15
     # a 360 deg/s roll about the velocity (at 5 deg angle of attack): omega is along V,
     # which it does not turn; the nose heading rate psi' would be taken for a turn
     rng = np.random.default_rng(2)
     for vel in rng.normal(0.0, 100.0, (20, 3)):
-        assert abs(carried_heading_rate(vel, 2 * math.pi * vel / np.linalg.norm(vel))) < 1e-12
+        rates = carried_path_rates(vel, 2 * math.pi * vel / np.linalg.norm(vel))
+        assert np.max(np.abs(rates)) < 1e-12
     alpha, rate = math.radians(5.0), 2 * math.pi
     p_roll, r_roll = rate * math.cos(alpha), rate * math.sin(alpha)  # body axes, wings level
     assert turn_rate_radps(0.0, alpha, 0.0, r_roll) == pytest.approx(r_roll / math.cos(alpha))
     assert R_ned_from_body(np.array([0.0, alpha, 0.0])) @ np.array([p_roll, 0.0, r_roll]) \
         == pytest.approx([rate, 0.0, 0.0])  # omega along the (level, north) velocity
     # a vertical path: heading undefined, 0
-    assert carried_heading_rate((0.0, 0.0, -speed), (0.1, 0.2, 0.3)) == 0.0
+    assert carried_path_rates((0.0, 0.0, -speed), (0.1, 0.2, 0.3))[0] == 0.0
+
+
+def test_carried_flight_path_rate_is_the_pitch_rate_of_a_push_over_and_pitch_rate_agrees() -> None:
+    """A wings-level push-over at -0.04 rad/s heading east, 10 deg down: the body's pitch
+    rotation (about the horizontal axis across the velocity) carries gamma at that rate."""
+    q, gam, chi = -0.04, -0.17, math.pi / 2
+    vel = 120.0 * np.array([math.cos(gam) * math.cos(chi), math.cos(gam) * math.sin(chi),
+                            -math.sin(gam)])
+    omega_ned = q * np.array([-math.sin(chi), math.cos(chi), 0.0])  # the body y axis, level
+    chi_b, gam_b = carried_path_rates(vel, omega_ned)
+    assert gam_b == pytest.approx(q, rel=1e-12) and abs(chi_b) < 1e-15
+    assert pitch_rate_radps(0.0, q, 0.0) == q
+    # a coordinated level turn at 60 deg bank: the body rates (0, w sin phi, w cos phi)
+    # are a rotation about the vertical, no pitch rate
+    w, phi = 0.2, math.radians(60.0)
+    assert abs(pitch_rate_radps(phi, w * math.sin(phi), w * math.cos(phi))) < 1e-15
 
 
 def test_steady_average_is_exact_on_constants_lagless_on_drifts_and_restarts_on_jumps() -> None:

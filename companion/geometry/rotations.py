@@ -137,6 +137,12 @@ def turn_rate_radps(roll: float, pitch: float, q_radps: float, r_radps: float) -
     return (q_radps * math.sin(roll) + r_radps * math.cos(roll)) / cp
 
 
+def pitch_rate_radps(roll: float, q_radps: float, r_radps: float) -> float:
+    """Euler pitch rate theta' = q cos phi - r sin phi of one sample, rad/s: the nose's
+    climb rate; 0 in a coordinated level turn and in a roll about the body x axis."""
+    return q_radps * math.cos(roll) - r_radps * math.sin(roll)
+
+
 def interpolate_euler_floats(r0: float, p0: float, y0: float, r1: float, p1: float, y1: float,
                             frac: float) -> tuple[float, float, float]:
     """Roll, pitch, yaw a fraction ``frac`` of the way from attitude 0 to attitude 1.

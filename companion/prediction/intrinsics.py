@@ -17,13 +17,18 @@ blend K_W) and estimates what the far part needs without differentiating:
     vertical, Eq. 3) whose heading rate starts at the path's own rate chi'_p (from
     a_G: the true curvature now) and converges, with the path lag ``PATH_LAG_S``, to
     the body's heading rate (from the gyros): in steady flight the rate at which the
-    body's rotation carries the velocity (``carried_heading_rate``: the heading rate
+    body's rotation carries the velocity (``carried_path_rates``: the heading rate
     psi' in a steady turn, 0 in a steady roll about the velocity), in transients psi'.
     The body leads the path: the flight path follows the attitude with the aerodynamic
     lag, so a difference between the two is the turn rate still settling after a
-    maneuver. The flight-path angle rate gamma'_p (from a_G) fades with the same lag
-    instead of being held: a constant gamma' is a loop, which a trimmed aircraft does
-    not fly; the pull-ups and push-overs that gamma' shows settle. In transients the
+    maneuver. The flight-path angle the same way: its rate starts at gamma'_p (from a_G)
+    and converges to the body's, gamma'_b: in steady flight the rate at which the body's
+    rotation carries the velocity up or down (``carried_path_rates``: 0 in a level or
+    climbing turn and in a roll about the velocity, gamma' itself in a push-over the
+    pilot holds), in transients the nose's pitch rate theta'. So a pull-up or push-over
+    that the attitude has stopped fades within the lag, and one the body keeps flying
+    is kept (the descent toward the terrain that a faded gamma' would have stopped).
+    Either lead of the body over the path is shrunk to its significance. In transients the
     trend psi'' of psi' (from the gyro derivative of the smoother, no second
     differentiation) is carried for ``TREND_S``, less when the bank rate is already
     decaying (the roll stops in |phi'/phi''|).
@@ -49,6 +54,7 @@ import math
 
 import numpy as np
 
+from companion.geometry.rotations import pitch_rate_radps
 from companion.prediction.helix import SMALL_N
 
 STEADY_ALPHA_MIN = 0.1  # steady averages span up to 1/0.1 outputs
@@ -63,10 +69,14 @@ _MIN_VH_MPS = 1e-3
 
 def significant(x: float, sigma: float) -> float:
     """x (1 - exp(-(x/sigma)^2)): x itself where |x| >> sigma (exactly, to rounding, beyond
-    ~6 sigma), ~x^3/sigma^2 (-> 0) where |x| << sigma."""
+    ~6 sigma), ~x^3/sigma^2 (-> 0) where |x| << sigma, and exactly 0 once that factor is
+    below the float resolution (|x| < 1e-8 sigma: a rounding residue of a difference
+    that is zero, which then keeps a steady turn on its closed form)."""
     if sigma <= 0.0:
         return x
     u = x / sigma
+    if abs(u) < 1e-8:
+        return 0.0
     return -x * math.expm1(-u * u)
 
 
@@ -152,19 +162,21 @@ def path_rates(vel_ned_mps, acc_ned_mps2) -> tuple[float, float]:
     return (vn * ae - ve * an) / vh2, (-vh * ad + vd * vh_dot) / v2
 
 
-def carried_heading_rate(vel_ned_mps, omega_ned_radps) -> float:
-    """chi'_b, rad/s: the heading rate at which a body rotation omega (NED) carries the
-    velocity, the path rate ``path_rates`` gives for dV/dt = omega x V (as while the
-    aerodynamic angles hold).
+def carried_path_rates(vel_ned_mps, omega_ned_radps) -> tuple[float, float]:
+    """(chi'_b, gamma'_b), rad/s: the heading and flight-path angle rates at which a body
+    rotation omega (NED) carries the velocity, the path rates ``path_rates`` gives for
+    dV/dt = omega x V (as while the aerodynamic angles hold).
 
-    In a steady turn it is the body's heading rate psi'. In a roll about the velocity it
-    is 0, where psi' = (q sin phi + r cos phi) / cos theta swings with the roll (the nose
-    cones about V at the angle of attack) and would be taken for a turn. It has no 1/cos
-    theta: near a vertical attitude it does not amplify the gyro noise. 0 for a
-    vertical path (heading undefined)."""
+    In a steady turn chi'_b is the body's heading rate psi' and gamma'_b is 0 (a level or
+    climbing turn rotates about the vertical); in a push-over or pull-up held, gamma'_b
+    is the pitch rate. In a roll about the velocity both are 0, where
+    psi' = (q sin phi + r cos phi) / cos theta swings with the roll (the nose cones about
+    V at the angle of attack) and would be taken for a turn. No 1/cos theta: near a
+    vertical attitude the gyro noise is not amplified. chi'_b is 0 for a vertical path
+    (heading undefined)."""
     vn, ve, vd = float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])
     wn, we, wd = float(omega_ned_radps[0]), float(omega_ned_radps[1]), float(omega_ned_radps[2])
-    return path_rates(vel_ned_mps, (we * vd - wd * ve, wd * vn - wn * vd, wn * ve - we * vn))[0]
+    return path_rates(vel_ned_mps, (we * vd - wd * ve, wd * vn - wn * vd, wn * ve - we * vn))
 
 
 def heading_rate_trend(roll: float, pitch: float, omega_body_radps, domega_body_radps2
@@ -249,26 +261,30 @@ class HorizonGrid:
 
 def settling_turn(grid: HorizonGrid, vel_ned_mps, track_rate_path: float,
                   path_angle_rate: float, track_rate_body: float, track_accel: float = 0.0,
-                  trend_s: float = TREND_S) -> tuple[np.ndarray, np.ndarray]:
+                  trend_s: float = TREND_S, path_angle_rate_body: float = 0.0
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Displacements (H, 3) from the position at t0 and unit tangents (H, 3), NED.
 
     Heading chi(tau) = chi0 + chi'_b tau + (chi'_p - chi'_b) T (1 - e^(-tau/T))
     + psi'' T_r (tau - T_r (1 - e^(-tau/T_r))), flight-path angle
-    gamma(tau) = gamma0 + gamma'_p T (1 - e^(-tau/T)), T the grid's path lag and T_r
-    ``trend_s``; constant speed |V|. Positions: |V| times the integral of the tangent
-    over the grid; a steady turn (chi'_p = chi'_b, gamma'_p = psi'' = 0) is the closed
-    form ``vertical_axis_helix``, exact to rounding at any horizon.
+    gamma(tau) = gamma0 + gamma'_b tau + (gamma'_p - gamma'_b) T (1 - e^(-tau/T)), T the
+    grid's path lag and T_r ``trend_s``; constant speed |V|. Positions: |V| times the
+    integral of the tangent over the grid; a steady turn (chi'_p = chi'_b,
+    gamma'_p = gamma'_b = psi'' = 0) is the closed form ``vertical_axis_helix``, exact to
+    rounding at any horizon.
     """
     return settling_path(grid, vel_ned_mps, ((track_rate_path, path_angle_rate,
-                                              track_rate_body, track_accel, trend_s),), (1.0,))
+                                              track_rate_body, track_accel, trend_s,
+                                              path_angle_rate_body),), (1.0,))
 
 
 def settling_path(grid: HorizonGrid, vel_ned_mps, turns, weights
                   ) -> tuple[np.ndarray, np.ndarray]:
     """The blend, with ``weights`` (summing to 1), of one or two ``settling_turn``s given
     as parameter sets ``turns`` of (track_rate_path, path_angle_rate, track_rate_body,
-    track_accel, trend_s): displacements (H, 3) and the blended tangents (H, 3), in one
-    pass over the grid (the integral is linear: the tangents are blended first)."""
+    track_accel, trend_s, path_angle_rate_body): displacements (H, 3) and the blended
+    tangents (H, 3), in one pass over the grid (the integral is linear: the tangents are
+    blended first)."""
     path = _SettlingPath(grid, vel_ned_mps, turns, weights)
     if path.result is None:
         path.columns(0, grid.tau_s.size)
@@ -299,8 +315,8 @@ class _SettlingPath:
             self.speed = 1.0  # (per unit speed: zeros too)
             return
         chi0, gam0 = math.atan2(ve, vn), math.atan2(-vd, vh)
-        if not any(tp - tb != 0.0 or gp != 0.0 or (ta != 0.0 and ts > 0.0)
-                   for tp, gp, tb, ta, ts in turns):  # helices: the closed form
+        if not any(tp - tb != 0.0 or gp != 0.0 or gb != 0.0 or (ta != 0.0 and ts > 0.0)
+                   for tp, gp, tb, ta, ts, gb in turns):  # helices: the closed form
             rates = [t[2] for t in turns]
             bases = vertical_axis_helices(vel_ned_mps, rates, h)
             chi = np.multiply.outer(rates, h)
@@ -320,9 +336,9 @@ class _SettlingPath:
         # another span is added by ``columns`` (and folded into the coefficients by
         # ``SplitTurns.near``)
         chi_rows, gam_rows, trends = [], [], []
-        for i, (tp, gp, tb, ta, ts) in enumerate(turns):
+        for i, (tp, gp, tb, ta, ts, gb) in enumerate(turns):
             chi_rows.append((chi0, tb, tp - tb, ta if ts == TREND_S else 0.0))
-            gam_rows.append((gam0, 0.0, gp, 0.0))
+            gam_rows.append((gam0, gb, gp - gb, 0.0))
             if ta != 0.0 and ts > 0.0 and ts != TREND_S:
                 trends.append((i, ta, ts))
         self.coef_rows = chi_rows + gam_rows
@@ -469,17 +485,19 @@ class GyroIntrinsics:
         self.average.reset()
 
     def steady_rates(self, vel_ned_mps, speed_mps: float, a_avg_ned_mps2,
-                     w_avg_ned_radps) -> tuple[float, float, float]:
-        """(chi'_p, gamma'_p, chi'_b) of the steady model, each shrunk to its significance:
-        the path rates against the accelerometer noise over |V|, the body's lead over the
-        path (``carried_heading_rate`` of the averaged w) against the gyro noise."""
+                     w_avg_ned_radps) -> tuple[float, float, float, float]:
+        """(chi'_p, gamma'_p, chi'_b, gamma'_b) of the steady model, each shrunk to its
+        significance: the path rates against the accelerometer noise over |V|, the body's
+        leads over the path (``carried_path_rates`` of the averaged w) against the gyro
+        noise."""
         cp, gp = path_rates(vel_ned_mps, a_avg_ned_mps2)
-        cb = carried_heading_rate(vel_ned_mps, w_avg_ned_radps)
+        cb, gb = carried_path_rates(vel_ned_mps, w_avg_ned_radps)
         sig_p = self._sig_a / speed_mps
         cp_s = significant(cp, sig_p)
         gp_s = significant(gp, sig_p)
         sig_lead = math.hypot(SIGNIFICANCE_SIGMAS * self._sig_w, sig_p)
-        return cp_s, gp_s, cp_s + significant(cb - cp, sig_lead)
+        return (cp_s, gp_s, cp_s + significant(cb - cp, sig_lead),
+                gp_s + significant(gb - gp, sig_lead))
 
     def far_turns(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
                   a_avg_ned_mps2, w_avg_ned_radps, a_ned_mps2, omega_body_radps,
@@ -489,7 +507,8 @@ class GyroIntrinsics:
 
         ``steady_weight`` (0..1) of the steady model (averaged a_G, and w in NED); the
         rest goes to the transient model: instantaneous path rates (a_G), the nose's
-        heading rate ``heading_rate_radps`` psi' and its trend psi'' over ``TREND_S``
+        heading rate ``heading_rate_radps`` psi' and pitch rate theta' (its lead over
+        gamma'_p shrunk to its significance), and the trend psi'' of psi' over ``TREND_S``
         (shorter when the bank rate decays: the roll stops in |phi'/phi''|, the trend is
         carried half of that). The transient reads a roll about the velocity as the start
         of a turn, psi' leading the new turn by p tan(theta): in a reversal it is; in a
@@ -497,19 +516,22 @@ class GyroIntrinsics:
         carried rate, 0 there) gets it right.
         """
         if steady_weight > 0.0:
-            cp, gp, cb = self.steady_rates(vel_ned_mps, speed_mps, a_avg_ned_mps2,
-                                           w_avg_ned_radps)
-            steady = (cp, gp, cb, 0.0, TREND_S)
+            cp, gp, cb, gb = self.steady_rates(vel_ned_mps, speed_mps, a_avg_ned_mps2,
+                                               w_avg_ned_radps)
+            steady = (cp, gp, cb, 0.0, TREND_S, gb)
             if steady_weight >= 1.0:
                 return (steady,), (1.0,)
         cpi, gpi = path_rates(vel_ned_mps, a_ned_mps2)
+        sig_lead = math.hypot(SIGNIFICANCE_SIGMAS * self._sig_w, self._sig_a / speed_mps)
+        theta_d = pitch_rate_radps(roll, float(omega_body_radps[1]), float(omega_body_radps[2]))
+        gbi = gpi + significant(theta_d - gpi, sig_lead)
         psi_dd, phi_d, phi_dd = heading_rate_trend(roll, pitch, omega_body_radps,
                                                    domega_body_radps2)
         psi_dd = significant(psi_dd, self._sig_trend)
         trend_s = TREND_S
         if phi_d * phi_dd < 0.0:
             trend_s = min(trend_s, max(0.5 * abs(phi_d / phi_dd), 1e-3))
-        transient = (cpi, gpi, heading_rate_radps, psi_dd, trend_s)
+        transient = (cpi, gpi, heading_rate_radps, psi_dd, trend_s, gbi)
         if steady_weight <= 0.0:
             return (transient,), (1.0,)
         return (steady, transient), (steady_weight, 1.0 - steady_weight)
