@@ -134,6 +134,8 @@ prediction:
   #   "paper": from velocity, acceleration and agility (Eq. 2), literally;
   #   "gyro":  k1, k2 from the body rotation in steady flight (the Frenet frame's
   #            angular velocity is V (k2 t + k1 b)), agility only for transients.
+  #            It takes the path to follow the attitude, as a fixed-wing's does: for a
+  #            vehicle whose heading is not its track (a multirotor) use "paper".
   # Default "gyro".
   intrinsics: "gyro"
   # Blend weight K_W between helix and series from the jerk |d(a_G)/dt|: K_W = 1
