@@ -111,6 +111,7 @@ class ReconnectingLink:
         self._host: tuple[str, int] | None = None
         self._lookup: HostLookup | None = None
         self._abandoned: HostLookup | None = None  # timed out, its thread still blocked
+        self._address: tuple[str, int] | None = None  # what the host name was last
         self._connecting: Link | None = None  # tcp: opened, its connect under way
         self._connect_deadline_s = 0.0
         self.link: Link | None = None
@@ -277,7 +278,7 @@ class ReconnectingLink:
         self.reason = ""
         self.next_attempt_s = float("inf")
         self._fresh = True
-        if self.lost_at_s is None:  # the first open, after the lookup: not a reconnect
+        if self.lost_at_s is None:  # the first open (a lookup, a connect): not a reconnect
             self._changed(f"link {self.url} up")
             return True
         self.reconnects += 1
@@ -300,7 +301,9 @@ class ReconnectingLink:
                 if address is None:  # still looking: ask again soon, the loop runs on
                     self.next_attempt_s = now_s + LOOKUP_POLL_S
                     return None
-                log.info("link %s: %s is %s", self.url, self._host[0], address[0])
+                if address != self._address:  # logged once, and again if it moves
+                    log.info("link %s: %s is %s", self.url, self._host[0], address[0])
+                    self._address = address
                 kw = {**kw, "address": address}
             if self.url.scheme == "tcp":
                 kw = {**kw, "connect_async": True}
