@@ -54,6 +54,15 @@ LOW_SPEED below ``min_speed_mps``; BAD_INPUT for the first output after a non-fi
 IMU sample (the smoother restarts). Only OK carries predicted positions; the other
 predictions have NaN arrays.
 
+Straight flight (``Prediction.straight``, the frame from the vertical, no helix): the
+normal acceleration |a_n| at most ``straight_accel_mps2``, and once straight, until it
+exceeds ``STRAIGHT_EXIT_FACTOR`` times that or ``STRAIGHT_EXIT_SIGMAS`` of the noise of
+a_n, whichever is larger: the smoother's steady-state noise of the accelerometers and,
+through the IMU lever arm, of the gyro derivative (0.027 and 0.05 m/s^2 per axis with
+the F-16's noise and 3 m). That noise alone passed 0.05 m/s^2 in a fifth of the
+outputs of a straight flight and more, which then fitted a helix to it (up to 3 % of s
+at 5 s in paper mode); the exit, about once in a thousand.
+
 Ground proximity (``companion.terrain``): with a terrain model (``Pipeline(params,
 terrain)``) and a geodetic origin (``push_origin``, from GPS_GLOBAL_ORIGIN or the
 config), each OK prediction is also evaluated, by the same blend, on the dense grid
@@ -118,6 +127,8 @@ RING_CAPACITY = 128  # attitude / position samples kept (2.5 s at 50 Hz)
 MAX_FILLED_SAMPLES = 3  # missing IMU samples bridged without restarting the smoother
 EDGES_PER_CONE = 4
 SERIES_HORIZON_S = 1.6  # gyro mode: the series' weight halves at this horizon
+STRAIGHT_EXIT_FACTOR = 2.0  # straight flight ends above this times straight_accel_mps2,
+STRAIGHT_EXIT_SIGMAS = 3.7  # or this many sigmas of a_n's noise (Rayleigh: 1e-3 beyond)
 
 
 def _finite6(a, b) -> bool:
@@ -271,6 +282,9 @@ class Pipeline:
         sig_a = math.sqrt(self._smoother.accel_model.smoothed_covariance(self._lag)[0, 0])
         sig_g = self._smoother.gyro_model.smoothed_covariance(self._lag)
         lever = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
+        sig_an = math.hypot(sig_a, math.sqrt(sig_g[1, 1]) * lever)
+        self._straight_exit = max(STRAIGHT_EXIT_FACTOR * float(pp.straight_accel_mps2),
+                                  STRAIGHT_EXIT_SIGMAS * sig_an)
         self._gyro = GyroIntrinsics(hx, sig_a, math.sqrt(sig_g[0, 0]), math.sqrt(sig_g[1, 1]),
                                     lever) if self._gyro_mode else None
         # gyro mode: the far path in two parts, the output horizons first, then (with GPWS)
@@ -403,6 +417,7 @@ class Pipeline:
         self._last_imu_us: int | None = None
         self._next_tick_us: int | None = None
         self._bad_input = False
+        self._was_straight = False  # the last OK-or-straight output was straight
         self._rest = None
         if self._gyro is not None:
             self._gyro.reset()
@@ -467,6 +482,7 @@ class Pipeline:
     def _restart_smoother(self) -> None:
         self._smoother.reset()
         self._k = 0
+        self._was_straight = False
         if self._gyro is not None:
             self._gyro.reset()
 
@@ -570,7 +586,9 @@ class Pipeline:
         a_b, j_b, A_b = cg_kinematics_floats(af, afd, w, dw, d2w, gb, self._ra)
         a_n = _rot(R, a_b)
         A_n = _rot(R, A_b)
-        fs = frenet_state(v, a_n, A_n, self._min_speed, self._straight_accel)
+        fs = frenet_state(v, a_n, A_n, self._min_speed,
+                          self._straight_exit if self._was_straight else self._straight_accel)
+        self._was_straight = fs.status is FrenetStatus.STRAIGHT
         if fs.status is FrenetStatus.LOW_SPEED:
             return self._empty(Status.LOW_SPEED, t0_us, t_us)
         if self._gyro_mode:

@@ -145,7 +145,9 @@ prediction:
   jerk_series_mps3: 6.096
   # Below this speed there is no Frenet frame; nothing is predicted. [0, 100] m/s. Default 5.
   min_speed_mps: 5.0
-  # Normal acceleration below which flight is straight (frame from the vertical). [0, 10] m/s^2. Default 0.05.
+  # Normal acceleration below which flight is straight (frame from the vertical); it
+  # stays straight until twice this, or 3.7 sigma of the smoothed noise of a_n if that
+  # is more (the noise alone would toggle it). [0, 10] m/s^2. Default 0.05.
   straight_accel_mps2: 0.05
 
 cones:

@@ -252,6 +252,35 @@ def _noisy(stream: list, seed: int) -> list:
             if k == "imu" else (k, s) for k, s in stream]
 
 
+@pytest.mark.parametrize("mode", ["paper", "gyro"])
+def test_noisy_straight_flight_stays_straight_and_a_gentle_turn_is_still_a_turn(
+        mode: str) -> None:
+    """The smoothed noise alone (0.027 m/s^2 per axis) passed the 0.05 m/s^2 of
+    straight_accel_mps2 in a fifth of the outputs, and paper mode fitted a helix to it
+    (up to 3 % of s at 5 s); leaving straight flight takes twice that now."""
+    straight = SteadyTurn(turn_rate_radps=0.0, climb_mps=5.0)
+    p = Pipeline(_params(straight, mode))
+    outs = [o for o in _run(p, _noisy(samples(straight, 60.0, 8.0), 4))
+            if o.status is Status.OK]
+    first = next(i for i, o in enumerate(outs) if o.straight)
+    assert first < 20 and all(o.straight for o in outs[first:])
+    for o in outs[first:]:
+        err = np.linalg.norm(o.pred_ned_m - straight.position(o.t0_us * 1e-6 + o.horizons_s),
+                             axis=1)
+        assert np.max(err / (straight.speed_mps * o.horizons_s)) < 1e-6
+    # straight and level, then from t = 64 s a turn at 0.3 m/s^2 of normal acceleration
+    # (0.14 deg/s at 120 m/s), past the way out of straight flight (0.21 m/s^2 here)
+    level = SteadyTurn(turn_rate_radps=0.0, climb_mps=0.0)
+    gentle = SteadyTurn(turn_rate_radps=0.3 / 120.0, climb_mps=0.0, t_ref_s=64.0,
+                        pos0_ned_m=tuple(level.position(np.array([64.0]))[0]))
+    stream = samples(level, 60.0, 4.0) + samples(gentle, 64.0, 3.0)
+    p = Pipeline(_params(level, mode))
+    outs = [o for o in _run(p, _noisy(stream, 5)) if o.status is Status.OK]
+    before = [o.straight for o in outs if o.t_us < 64_000_000]
+    after = [o.straight for o in outs if o.t0_us > 64_500_000]
+    assert sum(before) > 0.8 * len(before) and after and not any(after)
+
+
 def test_gyro_mode_beats_paper_mode_and_circular_continuation_in_a_noisy_steady_turn() -> None:
     turn = SteadyTurn()
     stream = _noisy(samples(turn, 60.0, 6.0), seed=7)
