@@ -66,7 +66,8 @@ def _tool(tmp_path, module_text: str) -> subprocess.CompletedProcess:
 def test_signals_while_a_subcommand_loads_are_held_for_a_module_that_takes_them(
         tmp_path) -> None:
     """The daemon's case: a SIGHUP (or SIGTERM) while numpy and scipy load used to kill
-    the process, which systemd counts as a clean exit (the service stayed down)."""
+    the process, which systemd counts as a clean exit (the service stayed down). They
+    stay held until the module has handlers of its own: none lands in between."""
     proc = _tool(tmp_path, (
         '"""Takes its start-up signals."""\n'
         "import os, signal\n"
@@ -77,10 +78,10 @@ def test_signals_while_a_subcommand_loads_are_held_for_a_module_that_takes_them(
         "def add_arguments(parser):\n    pass\n\n"
         "def main(args):\n"
         "    from companion.service.subcommands import take_held_signals\n"
-        "    print(' '.join(signal.Signals(s).name for s in take_held_signals()))\n"
-        "    print(signal.getsignal(signal.SIGHUP) is signal.SIG_DFL)\n"))
+        "    os.kill(os.getpid(), signal.SIGINT)  # before it has handlers of its own\n"
+        "    print(' '.join(signal.Signals(s).name for s in take_held_signals()))\n"))
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split("\n")[:2] == ["SIGHUP SIGTERM", "True"]
+    assert proc.stdout.split("\n")[0] == "SIGHUP SIGTERM SIGINT"
 
 
 @pytest.mark.parametrize(("signum", "returncode", "stderr"), [

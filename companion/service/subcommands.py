@@ -8,7 +8,7 @@ Exit status: 0 success, 1 runtime failure, 2 bad usage, bad input or bad config,
 130 interrupted (Ctrl-C), 141 output pipe closed by its reader.
 
 Loading a subcommand's module (numpy, scipy, pymavlink) takes half a second and more.
-A SIGTERM, SIGINT or SIGHUP in that time is held (``holding_signals``): a module that
+A SIGTERM, SIGINT or SIGHUP in that time is held (``hold_signals``): a module that
 handles them itself (``TAKES_HELD_SIGNALS``, the daemon) gets them with
 ``take_held_signals()``; for any other the signal is raised again once it has loaded,
 with the handling it always had. Unheld, a SIGHUP then killed the daemon, and systemd
@@ -36,6 +36,14 @@ def make_main(
     name -> (module path, one-line help)."""
 
     def main(argv: list[str] | None = None) -> int:
+        previous = hold_signals()  # first: the sooner, the smaller the window before it
+        try:
+            return _main(argv, previous)
+        except BaseException:
+            release_signals(previous)
+            raise
+
+    def _main(argv: list[str] | None, previous: dict | None) -> int:
         parser = argparse.ArgumentParser(prog=prog, description=description)
         parser.add_argument("--version", action="version", version=f"{prog} {__version__}")
         sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -44,9 +52,11 @@ def make_main(
         known, _ = parser.parse_known_args(argv)
         chosen = known.command
         try:
-            with holding_signals():
-                module = importlib.import_module(table[chosen][0])
+            module = importlib.import_module(table[chosen][0])
+            # a module that takes them keeps them noted until it has handlers of its own
+            # (put back here, a SIGHUP in between killed the daemon)
             if not getattr(module, "TAKES_HELD_SIGNALS", False):
+                release_signals(previous)
                 for signum in take_held_signals():
                     signal.raise_signal(signum)
             sp = parsers[chosen]
@@ -69,28 +79,27 @@ def make_main(
 
 
 HELD_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
-_held: list[int] = []  # held by holding_signals, in the order they came, until taken
+_held: list[int] = []  # held by hold_signals, in the order they came, until taken
 
 
-@contextlib.contextmanager
-def holding_signals() -> Iterator[None]:
-    """While the block runs, SIGTERM, SIGINT and SIGHUP are only noted (``_held``); the
-    handlers before it come back after it. From the main thread only (elsewhere: a
-    no-op, as signals are not ours to handle there)."""
+def hold_signals() -> dict | None:
+    """From now on SIGTERM, SIGINT and SIGHUP are only noted (``_held``), until
+    ``release_signals`` puts back the handlers returned here, or the caller installs its
+    own. From the main thread only (elsewhere None: signals are not ours to handle)."""
     if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {s: signal.signal(s, lambda signum, _frame: _held.append(signum))
-                for s in HELD_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        return None
+    return {s: signal.signal(s, lambda signum, _frame: _held.append(signum))
+            for s in HELD_SIGNALS}
+
+
+def release_signals(previous: dict | None) -> None:
+    """The handlers ``hold_signals`` replaced, back (what it held stays in ``_held``)."""
+    for s, handler in (previous or {}).items():
+        signal.signal(s, handler)
 
 
 def take_held_signals() -> list[int]:
-    """The signals ``holding_signals`` held, each once, oldest first; forgotten after."""
+    """The signals ``hold_signals`` held, each once, oldest first; forgotten after."""
     taken = list(dict.fromkeys(_held))
     _held.clear()
     return taken
