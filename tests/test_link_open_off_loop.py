@@ -108,7 +108,8 @@ def test_a_lookup_that_hangs_leaves_the_loop_running_and_times_out_into_the_back
         while link.link is None and time.monotonic() < deadline:
             link.poll(max(time.monotonic(), link.next_attempt_s))
             time.sleep(0.005)
-        assert link.link is not None and link.state == "up" and len(calls) == 2
+        # the late answer is used: a slow name server never lets a fresh lookup finish
+        assert link.link is not None and link.state == "up" and len(calls) == 1
         link.write(b"hello")
         srv.settimeout(5)
         assert srv.recv(16) == b"hello"
@@ -172,7 +173,7 @@ def test_a_tcp_peer_that_does_not_answer_is_waited_for_without_holding_the_loop(
         t = time.monotonic()
         assert link.poll(t) is False and link.link is None
         assert link.state == "down" and link.failed_attempts == 0  # under way, not failed
-        assert link.next_attempt_s <= t + 0.05
+        assert link.reason == "connecting" and link.next_attempt_s <= t + 0.05
         assert link.poll(t + 1.1) is False  # past TCP_CONNECT_TIMEOUT_S
         assert link.failed_attempts == 1 and "no answer in 1 s" in link.reason
         assert any("not there at start" in m for m in companion_log)
@@ -190,11 +191,61 @@ def test_a_tcp_peer_that_does_not_answer_is_waited_for_without_holding_the_loop(
             link.poll(max(time.monotonic(), link.next_attempt_s))
             time.sleep(0.005)
         assert link.state == "up", link.reason
+        # down since the first attempt: its coming up is logged and counted as a reconnect
+        assert link.reconnects == 1 and link.last_outage_s is not None
+        assert any("reconnected after" in m for m in companion_log)
     finally:
         link.close()
         srv.close()
         for c in fillers:
             c.close()
+
+
+def test_a_peer_that_sends_bytes_but_no_frame_and_closes_is_redialled_with_backoff() -> None:
+    """Any bytes used to reset the backoff: a peer that sends a little and hangs up was
+    redialled at the shortest delay for ever (9 connections a second). Only a valid
+    frame (``accept_sender``, after the framer found one) starts the backoff over."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(0.05)
+    accepted = 0
+    link = ReconnectingLink(f"tcp:127.0.0.1:{srv.getsockname()[1]}", initial_s=0.05,
+                            max_s=0.4, **KW)
+    try:
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            try:
+                conn, _ = srv.accept()
+                accepted += 1
+                conn.sendall(b"\x00garbage")
+                time.sleep(0.02)
+                conn.close()
+            except TimeoutError:
+                pass
+            link.read(time.monotonic())
+            link.poll(time.monotonic())
+        # 0.05, 0.1, 0.2, 0.4, 0.4 ... s (times 0.75 to 1.25): a handful, not 40
+        assert 2 <= accepted <= 10 and link.backoff.attempts >= 3, (accepted, link.backoff.attempts)
+        attempts = link.backoff.attempts
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        heartbeat = mav.heartbeat_encode(1, 3, 0, 0, 4).pack(mav)
+        conn = None
+        deadline = time.monotonic() + 5.0
+        while conn is None and time.monotonic() < deadline:
+            link.poll(max(time.monotonic(), link.next_attempt_s))
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                pass
+        assert conn is not None and link.backoff.attempts == attempts
+        conn.sendall(heartbeat)
+        while not link.read(time.monotonic()) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        link.accept_sender()  # what the daemon does once its framer found the frame
+        assert link.backoff.attempts == 0
+        conn.close()
+    finally:
+        link.close()
+        srv.close()
 
 
 def test_a_refused_tcp_connect_is_a_failed_attempt_naming_the_reason() -> None:

@@ -6,8 +6,9 @@ link goes DOWN, and ``poll(now_s)`` reopens it after a delay that starts at
 random factor in [0.75, 1.25] (jitter: several companions on one bus do not retry in
 step). While DOWN, ``fileno()`` is None so the caller's select() sleeps until
 ``next_attempt_s`` (no busy loop). The backoff starts over once a reopened link has
-delivered data. A TCP or serial link that is not there at start is retried the same
-way (``WAITED_FOR_AT_START``; also ``udpout``, whose host may not resolve yet). A
+delivered a valid frame (``accept_sender``). A TCP or serial link that is not there at
+start is retried the same way (``WAITED_FOR_AT_START``; also ``udpout``, whose host may
+not resolve yet). A
 ``udpout`` or ``tcp`` peer named by a host name is looked up before each open in a
 thread (``companion.link.resolve``), and a ``tcp`` connect completes in the kernel
 while ``poll`` asks every ``CONNECT_POLL_S`` (up to TCP_CONNECT_TIMEOUT_S): the link is
@@ -105,7 +106,7 @@ class ReconnectingLink:
         self._failing_since_s = 0.0  # the current run of failed sends (state "failing")
         self._failures_at_start = 0
         self._episode_warned = False  # that run was warned about: its end is logged too
-        self._fresh = False  # reopened, no data yet
+        self._fresh = False  # reopened, no valid frame yet
         # a udpout or tcp peer named by a host name: looked up off the main loop before
         # each open (``companion.link.resolve``), never by the opener
         self._host: tuple[str, int] | None = None
@@ -156,9 +157,6 @@ class ReconnectingLink:
         except OSError as exc:
             self.lost(str(exc) or type(exc).__name__, now_s)
             return b""
-        if data and self._fresh:
-            self._fresh = False
-            self.backoff.reset()
         return data
 
     @property
@@ -166,8 +164,14 @@ class ReconnectingLink:
         return self.link.rx_ns if self.link is not None else None
 
     def accept_sender(self) -> None:
+        """What was read last held a valid MAVLink frame: the sender is a peer, and a
+        reopened link that carries one is back (its backoff starts over; bytes alone do
+        not: a peer that sends a little and closes was redialled at the shortest delay)."""
         if self.link is not None:
             self.link.accept_sender()
+            if self._fresh:
+                self._fresh = False
+                self.backoff.reset()
 
     def write(self, packet: bytes) -> None:
         link = self.link
@@ -262,7 +266,8 @@ class ReconnectingLink:
             delay = self.backoff.next_delay_s()
             self.next_attempt_s = now_s + delay
             self.reason = str(exc)
-            if self.lost_at_s is None and self.failed_attempts == 1:
+            if self.lost_at_s is None:  # the first open failed: down from now on
+                self.lost_at_s = now_s
                 log.warning("link %s not there at start: %s; next attempt in %.2f s",
                             self.url, exc, delay)
             elif self.backoff.attempts <= 3 or self.backoff.attempts % 10 == 0:
@@ -278,7 +283,8 @@ class ReconnectingLink:
         self.reason = ""
         self.next_attempt_s = float("inf")
         self._fresh = True
-        if self.lost_at_s is None:  # the first open (a lookup, a connect): not a reconnect
+        if self.lost_at_s is None:  # the first open, at its first attempt
+            log.info("link %s up", self.url)
             self._changed(f"link {self.url} up")
             return True
         self.reconnects += 1
@@ -312,6 +318,8 @@ class ReconnectingLink:
                 return pending
             self._connecting = pending
             self._connect_deadline_s = now_s + TCP_CONNECT_TIMEOUT_S
+            self.reason = "connecting"
+            self._changed(f"link {self.url}: connecting")
         try:
             done = pending.wait_connected(0.0)
             if not done and now_s >= self._connect_deadline_s:
@@ -334,10 +342,17 @@ class ReconnectingLink:
         pile up threads)."""
         lk = self._lookup
         if lk is None:
-            if self._abandoned is not None and self._abandoned.running:
-                raise OSError(f"cannot resolve {self._host[0]}: the last lookup is still "
-                              "waiting for the name server")
-            self._abandoned = None
+            late = self._abandoned
+            if late is not None:
+                if late.running:
+                    raise OSError(f"cannot resolve {self._host[0]}: the last lookup is still "
+                                  "waiting for the name server")
+                self._abandoned = None
+                # it answered after its time: a slow name server's answer is an answer
+                # (each new lookup would time out the same way)
+                address = late.answer()
+                if address is not None:
+                    return address
             kind = socket.SOCK_DGRAM if self.url.scheme == "udpout" else socket.SOCK_STREAM
             lk = self._lookup = HostLookup(*self._host, kind, now_s,
                                            getaddrinfo=self._getaddrinfo)

@@ -33,7 +33,9 @@ class HostLookup:
     ``result(now_s)``: the ``(address, port)`` when the answer is there, None while the
     lookup runs, OSError (raised, naming the host) when it failed or ran past
     ``timeout_s``. A thread that ran past its time may still be blocked in the resolver;
-    ``running`` tells, so that a caller starts no second lookup beside it.
+    ``running`` tells, so that a caller starts no second lookup beside it, and
+    ``answer()`` gives what it found once it finished. A thread that cannot be started
+    is an OSError.
     ``getaddrinfo`` is ``socket.getaddrinfo`` unless a test hands in its own.
     """
 
@@ -49,7 +51,10 @@ class HostLookup:
         self._address: tuple[str, int] | None = None
         self._error: str | None = None
         self._thread = threading.Thread(target=self._run, name=f"lookup {host}", daemon=True)
-        self._thread.start()
+        try:
+            self._thread.start()
+        except RuntimeError as exc:  # no thread to be had (a process or memory limit)
+            raise OSError(f"cannot resolve {host}: no thread for the lookup ({exc})") from None
 
     def _run(self) -> None:
         try:
@@ -65,6 +70,11 @@ class HostLookup:
     @property
     def running(self) -> bool:
         return self._thread.is_alive()
+
+    def answer(self) -> tuple[str, int] | None:
+        """The address a finished lookup found, whenever it came (None: it failed, or it
+        is still running)."""
+        return None if self._thread.is_alive() else self._address
 
     def result(self, now_s: float) -> tuple[str, int] | None:
         if self._thread.is_alive():

@@ -256,7 +256,8 @@ class Daemon:
         if self.link.state == "failing":  # open, but what we send does not go out
             state = f"SENDS FAILING ({self.link.reason})"
         elif self.link.state != "up":
-            state = f"DOWN ({self.link.reason}), reconnecting"
+            state = f"DOWN ({self.link.reason}), " + (
+                "reconnecting" if self.link.losses else "not up yet")
         elif e.degraded:
             state += f", DEGRADED ({e.degraded})"
         text = (f"link {self.link.url}: {state}; imu {self._rates.imu_hz:.1f} Hz, "
