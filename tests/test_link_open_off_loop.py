@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 from robust_helpers import DaemonProc, free_port, mavlink2, write_config
 
+from companion.link.connection import TCP_CONNECT_TIMEOUT_S
 from companion.link.reconnect import ReconnectingLink
 from companion.link.resolve import LOOKUP_TIMEOUT_S, HostLookup, numeric_address
 
@@ -165,7 +166,7 @@ def _unanswering_server() -> tuple[socket.socket, list[socket.socket]]:
 def test_a_tcp_peer_that_does_not_answer_is_waited_for_without_holding_the_loop(
         companion_log: list[str]) -> None:
     """pymavlink's connect blocked the loop up to its 1 s timeout, each attempt; a SIGTERM
-    waited for it. Now each poll only asks the kernel."""
+    waited for it. Now each poll only asks the kernel, up to TCP_CONNECT_TIMEOUT_S."""
     srv, fillers = _unanswering_server()
     link = ReconnectingLink(f"tcp:127.0.0.1:{srv.getsockname()[1]}", initial_s=0.1,
                             max_s=0.2, **KW)
@@ -174,8 +175,9 @@ def test_a_tcp_peer_that_does_not_answer_is_waited_for_without_holding_the_loop(
         assert link.poll(t) is False and link.link is None
         assert link.state == "down" and link.failed_attempts == 0  # under way, not failed
         assert link.reason == "connecting" and link.next_attempt_s <= t + 0.05
-        assert link.poll(t + 1.1) is False  # past TCP_CONNECT_TIMEOUT_S
-        assert link.failed_attempts == 1 and "no answer in 1 s" in link.reason
+        assert link.poll(t + TCP_CONNECT_TIMEOUT_S + 0.1) is False  # past its time
+        assert link.failed_attempts == 1
+        assert f"no answer in {TCP_CONNECT_TIMEOUT_S:g} s" in link.reason
         assert any("not there at start" in m for m in companion_log)
         for c in fillers:  # the server takes its queue: the next attempt gets through
             c.close()

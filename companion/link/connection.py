@@ -38,7 +38,9 @@ __all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
 
 log = logging.getLogger("companion")
 
-TCP_CONNECT_TIMEOUT_S = 1.0
+# a connect no longer waits in the loop: long enough for the SYN's retransmissions at
+# 1 s and 3 s (a lossy radio link), short enough to retry a dead peer soon
+TCP_CONNECT_TIMEOUT_S = 4.0
 STREAMS = ("tcp", "tcpin", "serial")
 
 
