@@ -96,7 +96,7 @@ def test_a_udp_listener_answers_at_most_max_peers_the_longest_silent_making_room
             p.close()
 
 
-def test_a_peer_our_sends_fail_for_is_named_and_the_other_peers_still_get_them(
+def test_a_peer_our_sends_fail_for_is_warned_and_the_other_peers_still_get_them(
         companion_log: list[str]) -> None:
     """A ground station whose network went away ("Network is unreachable") used to be
     skipped in silence. The failing peer here is the broadcast address (sendto refuses
@@ -115,13 +115,21 @@ def test_a_peer_our_sends_fail_for_is_named_and_the_other_peers_still_get_them(
             time.sleep(0.005)
         link.accept_sender()
         listener = link.link._udp
+        (good,) = listener._peers
         listener._peers = {("255.255.255.255", 14550): time.monotonic(), **listener._peers}
         link.write(b"out")
         assert peer.recv(64) == b"out"  # the good peer, tried after the failing one
+        # the link works (the good peer has it): "up", the failing peer warned and counted
+        assert link.state == "up" and link.peer_send_failures == 1
+        assert any("sending to 255.255.255.255:14550 failed: Permission denied (1 of 2 "
+                   "peers served)" in m for m in companion_log)
+        # with the failing peer alone, nothing goes out: the link is "failing"
+        del listener._peers[good]
+        link.write(b"lost")
         assert link.state == "failing"
         assert "sending to 255.255.255.255:14550 failed: Permission denied" in link.reason
-        assert any("255.255.255.255:14550" in m for m in companion_log)
         del listener._peers[("255.255.255.255", 14550)]
+        listener._peers[good] = time.monotonic()
         link.write(b"again")
         assert peer.recv(64) == b"again" and link.state == "up"
     finally:

@@ -31,7 +31,12 @@ from pymavlink import mavutil
 
 from companion.link.mav import mavlink  # noqa: F401  (MAVLINK20 before mavutil)
 from companion.link.resolve import numeric_address
-from companion.link.udp_listener import RCVBUF_BYTES, SEND_BUFFER_FULL, UdpListener
+from companion.link.udp_listener import (
+    RCVBUF_BYTES,
+    SEND_BUFFER_FULL,
+    PartialSendError,
+    UdpListener,
+)
 from companion.link.url import LinkError, LinkUrl, parse_url
 
 __all__ = ["Link", "LinkError", "LinkUrl", "open_link", "parse_url"]
@@ -225,6 +230,8 @@ class Link:
         if self._udp is not None:
             try:
                 sent = self._udp.write(packet)
+            except PartialSendError as exc:
+                raise PartialSendError(f"{self.url}: {exc}", exc.served, exc.peers) from None
             except OSError as exc:
                 raise OSError(f"{self.url}: {exc.strerror}") from None
             if not sent:

@@ -18,8 +18,9 @@ engine reports (``Engine.poll``).
 
 Sends: on a stream (TCP, serial) a send that fails means the connection is gone: the
 link goes DOWN at once. On UDP each send is its own attempt: the link stays open,
-``state`` is "failing" (``reason`` the error, with the address: on ``udpin`` the first
-peer it failed for, the others still served) until one succeeds;
+``state`` is "failing" (``reason`` the error, with the address) until one succeeds; on
+``udpin`` a send that some peers got and one did not is warned the same way, and
+counted (``peer_send_failures``), with the state left "up";
 warned at the first failure and then at most every ``WARN_EVERY_S`` with the count. A
 peer that does not read fills the buffer: whole packets are dropped, counted and
 warned the same way (the state stays "up").
@@ -35,6 +36,7 @@ from collections.abc import Callable
 
 from companion.link.connection import STREAMS, TCP_CONNECT_TIMEOUT_S, Link, open_link
 from companion.link.resolve import LOOKUP_POLL_S, HostLookup, numeric_address
+from companion.link.udp_listener import PartialSendError
 from companion.link.url import LinkError, parse_url
 
 log = logging.getLogger("companion")
@@ -100,6 +102,9 @@ class ReconnectingLink:
         self.send_failures = 0
         self.frames_dropped = 0  # whole packets dropped on a full buffer (all opens)
         self._failed_since_warn = 0  # send failures not yet in a warning
+        self.peer_send_failures = 0  # udpin sends that some peers did not get
+        self._peer_failed_since_warn = 0
+        self._next_peer_warn_s = 0.0
         self._dropped_since_warn = 0
         self._next_fail_warn_s = 0.0
         self._next_drop_warn_s = 0.0
@@ -179,6 +184,11 @@ class ReconnectingLink:
             return
         try:
             sent = link.write(packet)
+        except PartialSendError as exc:  # udpin: the link works, one peer is not served
+            self._peer_failed(str(exc), exc.served, exc.peers, time.monotonic())
+            if self.state == "failing":
+                self._send_works(time.monotonic())
+            return
         except OSError as exc:
             self._send_failed(str(exc) or type(exc).__name__, time.monotonic())
             return
@@ -234,6 +244,19 @@ class ReconnectingLink:
             log.info("link %s: sends work again after %d failed over %.1f s", self.url, n,
                      now_s - self._failing_since_s)
             self._changed(f"link {self.url}: sends work again")
+
+    def _peer_failed(self, reason: str, served: int, peers: int, now_s: float) -> None:
+        """A udpin send that some peers got: counted, warned at most every WARN_EVERY_S;
+        the state stays "up" (the autopilot and the other ground stations get it)."""
+        self.peer_send_failures += 1
+        self._peer_failed_since_warn += 1
+        if now_s >= self._next_peer_warn_s:
+            n = self._peer_failed_since_warn
+            log.warning("link %s: %s (%d of %d peers served%s)", self.url,
+                        reason.removeprefix(f"{self.url}: "), served, peers,
+                        "" if n == 1 else f"; {n} such sends since the last warning")
+            self._peer_failed_since_warn = 0
+            self._next_peer_warn_s = now_s + WARN_EVERY_S
 
     def _dropped(self, now_s: float) -> None:
         self.frames_dropped += 1
@@ -374,4 +397,5 @@ class ReconnectingLink:
     def as_dict(self) -> dict:
         return {"state": self.state, "losses": self.losses, "reconnects": self.reconnects,
                 "failed_attempts": self.failed_attempts, "last_outage_s": self.last_outage_s,
-                "send_failures": self.send_failures, "frames_dropped": self.frames_dropped}
+                "send_failures": self.send_failures, "frames_dropped": self.frames_dropped,
+                "peer_send_failures": self.peer_send_failures}

@@ -40,6 +40,16 @@ _CMSG_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
 MAX_QUEUED_NS = 1_000_000_000  # an arrival stamp older than this is not trusted
 
 
+class PartialSendError(OSError):
+    """A send that failed for some peers and went to the others (``served`` of ``peers``):
+    the link works, one ground station does not get our output."""
+
+    def __init__(self, message: str, served: int, peers: int) -> None:
+        super().__init__(message)
+        self.served = served
+        self.peers = peers
+
+
 class UdpListener:
     """A bound, non-blocking UDP socket; ``read()`` one datagram (b"" when none waits),
     ``accept_sender()`` after finding a valid frame in it, ``write(packet)`` to the
@@ -142,22 +152,30 @@ class UdpListener:
     def write(self, packet: bytes) -> bool:
         """Send ``packet`` to every peer: True if it went to all, False if a full buffer
         dropped it for one. A send that failed otherwise (a ground station whose network
-        went away: "Network is unreachable") raises OSError naming that peer, once every
-        peer was tried: the others still get it."""
+        went away: "Network is unreachable") raises, once every peer was tried and naming
+        the first it failed for: OSError when no peer got it, ``PartialSendError`` when
+        others did."""
         send = self._sock.sendto
         full = False
         failed: tuple[tuple, OSError] | None = None
+        n_failed = served = 0
         for addr in self._current_peers(time.monotonic()):
             try:
                 send(packet, addr)
+                served += 1
             except OSError as exc:
                 if exc.errno in SEND_BUFFER_FULL:
                     full = True
-                elif failed is None:
+                    continue
+                n_failed += 1
+                if failed is None:
                     failed = (addr, exc)
         if failed is not None:
             addr, exc = failed
-            raise OSError(exc.errno, f"sending to {_fmt(addr)} failed: {exc.strerror or exc}")
+            text = f"sending to {_fmt(addr)} failed: {exc.strerror or exc}"
+            if served:
+                raise PartialSendError(text, served, served + n_failed)
+            raise OSError(exc.errno, text)
         return not full
 
     def close(self) -> None:
