@@ -84,8 +84,7 @@ class Link:
         self.url = url
         self.connecting = False  # tcp, connect_async: the connect is still under way
         kwargs = {"source_system": source_system, "source_component": source_component,
-                  "dialect": "common",
-                  "retries": 0}  # tcp: one connect attempt, no sleeps (reconnect.py retries)
+                  "dialect": "common"}
         self.is_listener = url.scheme in ("udpin", "tcpin")
         self._udp: UdpListener | None = None
         self._stream = url.scheme in STREAMS
@@ -119,12 +118,10 @@ class Link:
                 self._conn.close()
                 raise OSError(f"{url}: cannot open: no answer in {TCP_CONNECT_TIMEOUT_S:g} s")
             return
-        old_timeout = socket.getdefaulttimeout()
         try:
             if url.scheme == "serial":
                 self._conn = mavutil.mavlink_connection(url.target, baud=url.baud, **kwargs)
             else:
-                socket.setdefaulttimeout(None)
                 target = str(url) if self._dest is None else \
                     f"{url.scheme}:{self._dest[0]}:{self._dest[1]}"
                 self._conn = mavutil.mavlink_connection(target, **kwargs)
@@ -132,12 +129,8 @@ class Link:
             if url.scheme == "tcpin":
                 raise _listen_error(url, exc) from None
             raise OSError(f"{url}: cannot open: {exc}") from exc
-        except ValueError as exc:
+        except Exception as exc:  # pymavlink raises ValueError or plain Exception for some
             raise OSError(f"{url}: cannot open: {exc}") from exc
-        except Exception as exc:  # pymavlink raises plain Exception for some failures
-            raise OSError(f"{url}: cannot open: {exc}") from exc
-        finally:
-            socket.setdefaulttimeout(old_timeout)
         port = getattr(self._conn, "port", None)
         if url.scheme == "serial" and hasattr(port, "write_timeout"):
             port.write_timeout = 0  # never block the loop on a peer that does not read

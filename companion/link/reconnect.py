@@ -48,6 +48,25 @@ CONNECT_POLL_S = 0.01  # how often a TCP connect under way is asked whether it c
 WARN_EVERY_S = 10.0  # repeated send failures and drops: one warning per this, with a count
 
 
+class _Throttle:
+    """Counts events and says when a warning about those since the last one is due: at
+    the first, then at most every ``WARN_EVERY_S``."""
+
+    __slots__ = ("next_s", "pending")
+
+    def __init__(self) -> None:
+        self.pending = 0
+        self.next_s = 0.0
+
+    def due(self, now_s: float) -> int:
+        """Count one event; how many came since the last warning if one is due now, else 0."""
+        self.pending += 1
+        if now_s < self.next_s:
+            return 0
+        n, self.pending, self.next_s = self.pending, 0, now_s + WARN_EVERY_S
+        return n
+
+
 class Backoff:
     """Delays initial_s, 2 initial_s, 4 initial_s, ... <= max_s, each times U(0.75, 1.25);
     one that would pass max_s is drawn in [0.75 max_s, max_s] (still jittered)."""
@@ -101,13 +120,8 @@ class ReconnectingLink:
         self.last_outage_s: float | None = None
         self.send_failures = 0
         self.frames_dropped = 0  # whole packets dropped on a full buffer (all opens)
-        self._failed_since_warn = 0  # send failures not yet in a warning
         self.peer_send_failures = 0  # udpin sends that some peers did not get
-        self._peer_failed_since_warn = 0
-        self._next_peer_warn_s = 0.0
-        self._dropped_since_warn = 0
-        self._next_fail_warn_s = 0.0
-        self._next_drop_warn_s = 0.0
+        self._fail_warn, self._peer_warn, self._drop_warn = _Throttle(), _Throttle(), _Throttle()
         self._failing_since_s = 0.0  # the current run of failed sends (state "failing")
         self._failures_at_start = 0
         self._episode_warned = False  # that run was warned about: its end is logged too
@@ -219,20 +233,17 @@ class ReconnectingLink:
             return
         reason = reason.removeprefix(f"{self.url}: ")  # the status and log name the link
         self.send_failures += 1
-        self._failed_since_warn += 1
         if self.state != "failing" or reason != self.reason:
             self.state = "failing"
             self.reason = reason
             self._failing_since_s = now_s
             self._failures_at_start = self.send_failures - 1
             self._episode_warned = False
-        if now_s >= self._next_fail_warn_s:
-            n = self._failed_since_warn
+        n = self._fail_warn.due(now_s)
+        if n:
             log.warning("link %s: %s%s (the link stays open: each send tries again)",
                         self.url, reason, "" if n == 1 else f" ({n} sends failed since the "
                         "last warning)")
-            self._failed_since_warn = 0
-            self._next_fail_warn_s = now_s + WARN_EVERY_S
             self._episode_warned = True
             self._changed(f"link {self.url}: sends fail ({reason})")
 
@@ -249,24 +260,19 @@ class ReconnectingLink:
         """A udpin send that some peers got: counted, warned at most every WARN_EVERY_S;
         the state stays "up" (the autopilot and the other ground stations get it)."""
         self.peer_send_failures += 1
-        self._peer_failed_since_warn += 1
-        if now_s >= self._next_peer_warn_s:
-            n = self._peer_failed_since_warn
+        n = self._peer_warn.due(now_s)
+        if n:
             log.warning("link %s: %s (%d of %d peers served%s)", self.url,
                         reason.removeprefix(f"{self.url}: "), served, peers,
                         "" if n == 1 else f"; {n} such sends since the last warning")
-            self._peer_failed_since_warn = 0
-            self._next_peer_warn_s = now_s + WARN_EVERY_S
 
     def _dropped(self, now_s: float) -> None:
         self.frames_dropped += 1
-        self._dropped_since_warn += 1
-        if now_s >= self._next_drop_warn_s:
+        n = self._drop_warn.due(now_s)
+        if n:
             log.warning("link %s: send buffer full (a peer or device that does not read): "
-                        "%d packet%s dropped whole (%d in all)", self.url, self._dropped_since_warn,
-                        "" if self._dropped_since_warn == 1 else "s", self.frames_dropped)
-            self._dropped_since_warn = 0
-            self._next_drop_warn_s = now_s + WARN_EVERY_S
+                        "%d packet%s dropped whole (%d in all)", self.url, n,
+                        "" if n == 1 else "s", self.frames_dropped)
 
     def _down(self, reason: str, now_s: float, how: str) -> None:
         """DOWN from ``now_s`` (the link already closed), the next attempt after a backoff."""
@@ -294,9 +300,8 @@ class ReconnectingLink:
                 log.warning("link %s not there at start: %s; next attempt in %.2f s",
                             self.url, exc, delay)
             elif self.backoff.attempts <= 3 or self.backoff.attempts % 10 == 0:
-                log.warning("link %s: %s attempt %d failed: %s; next in %.2f s", self.url,
-                            "open" if self.lost_at_s is None else "reconnect",
-                            self.backoff.attempts, exc, delay)
+                log.warning("link %s: reconnect attempt %d failed: %s; next in %.2f s",
+                            self.url, self.backoff.attempts, exc, delay)
             self._changed(f"link {self.url} down ({exc}); retry in {delay:.1f} s")
             return False
         if link is None:  # a lookup or a connect under way: asked again soon
@@ -311,9 +316,9 @@ class ReconnectingLink:
             self._changed(f"link {self.url} up")
             return True
         self.reconnects += 1
-        self.last_outage_s = now_s - self.lost_at_s if self.lost_at_s is not None else None
+        self.last_outage_s = now_s - self.lost_at_s
         log.info("link %s reconnected after %.2f s (%d attempt%s)", self.url,
-                 self.last_outage_s or 0.0, self.backoff.attempts,
+                 self.last_outage_s, self.backoff.attempts,
                  "" if self.backoff.attempts == 1 else "s")
         self._changed(f"link {self.url} reconnected")
         return True

@@ -478,11 +478,16 @@ class GyroIntrinsics:
             TRANSIENT_SIGMAS * sigma_gyro_radps)
         k = SIGNIFICANCE_SIGMAS
         self._sig_a = k * sigma_accel_mps2  # divided by |V| for a path rate
-        self._sig_w = sigma_gyro_radps
+        self._sig_lead_w = k * sigma_gyro_radps
         self._sig_trend = k * sigma_gyro_rate_radps2
 
     def reset(self) -> None:
         self.average.reset()
+
+    def _lead_sigma(self, speed_mps: float) -> float:
+        """The noise scale of a body rate's lead over a path rate: the gyro's and the
+        accelerometer's over |V|, each at its significance."""
+        return math.hypot(self._sig_lead_w, self._sig_a / speed_mps)
 
     def steady_rates(self, vel_ned_mps, speed_mps: float, a_avg_ned_mps2,
                      w_avg_ned_radps) -> tuple[float, float, float, float]:
@@ -495,7 +500,7 @@ class GyroIntrinsics:
         sig_p = self._sig_a / speed_mps
         cp_s = significant(cp, sig_p)
         gp_s = significant(gp, sig_p)
-        sig_lead = math.hypot(SIGNIFICANCE_SIGMAS * self._sig_w, sig_p)
+        sig_lead = self._lead_sigma(speed_mps)
         return (cp_s, gp_s, cp_s + significant(cb - cp, sig_lead),
                 gp_s + significant(gb - gp, sig_lead))
 
@@ -522,7 +527,7 @@ class GyroIntrinsics:
             if steady_weight >= 1.0:
                 return (steady,), (1.0,)
         cpi, gpi = path_rates(vel_ned_mps, a_ned_mps2)
-        sig_lead = math.hypot(SIGNIFICANCE_SIGMAS * self._sig_w, self._sig_a / speed_mps)
+        sig_lead = self._lead_sigma(speed_mps)
         theta_d = pitch_rate_radps(roll, float(omega_body_radps[1]), float(omega_body_radps[2]))
         gbi = gpi + significant(theta_d - gpi, sig_lead)
         psi_dd, phi_d, phi_dd = heading_rate_trend(roll, pitch, omega_body_radps,

@@ -588,10 +588,10 @@ def gpws_path_steps(g: Mapping[str, Any]) -> int:
 def gpws_escape_points(g: Mapping[str, Any]) -> int:
     """Escape start delays x time steps of the widest escape search (as
     ``companion.terrain.gpws._escape_search`` makes it) for the ``gpws`` section ``g``."""
-    from companion.terrain.params import escape_steps
+    from companion.terrain.params import escape_starts, escape_steps
 
-    starts = math.floor(g["escape_search_s"] / g["escape_delay_step_s"] + 1e-9) + 1
-    return starts * escape_steps(g["escape_duration_s"], g["path_dt_s"])
+    return (escape_starts(g["escape_search_s"], g["escape_delay_step_s"])
+            * escape_steps(g["escape_duration_s"], g["path_dt_s"]))
 
 
 @dataclass(frozen=True)

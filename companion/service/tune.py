@@ -27,7 +27,7 @@ import yaml
 
 from companion.estimation import tuning
 from companion.params import SmootherParams
-from companion.service.config import q_range_error, yaml_float_text
+from companion.service.config import q_range_error, read_config_bytes, yaml_float_text
 
 PROG = "companion tune"
 
@@ -131,8 +131,6 @@ def write_q(path: str, accel_q: str, gyro_q: str) -> list[tuple[int, str | None,
     change; raises UsageError when the file cannot be read or written, a key is there
     more than once, or the result would not read back as those values (a flow-style
     ``smoother: {...}``, say)."""
-    from companion.service.config import read_config_bytes
-
     p = Path(path)
     try:
         if not stat.S_ISREG(os.stat(p).st_mode):  # a device never ends, nor can be replaced
@@ -261,12 +259,14 @@ def _run(args: argparse.Namespace) -> int:
     print("smoother:")
     print(f"  accel_q: {accel_q}")
     print(f"  gyro_q: {gyro_q}")
-    refused = [f"smoother.{name}_q: {why}" for (name, r, _, _), key, sigma, q in (
-        (rows[0], "accel_noise_mps2", accel_sigma, accel_q),
-        (rows[1], "gyro_noise_radps", gyro_sigma, gyro_q))
-        if (why := q_range_error(float(q), key, float(sigma), float(rate), r.order_m))]
-    for line in refused:
-        print(f"the service would refuse {line}", file=sys.stderr)
+    refused = []
+    for (name, r, _, _), noise_key, sigma, q in (
+            (rows[0], "accel_noise_mps2", accel_sigma, accel_q),
+            (rows[1], "gyro_noise_radps", gyro_sigma, gyro_q)):
+        why = q_range_error(float(q), noise_key, float(sigma), float(rate), r.order_m)
+        if why is not None:
+            refused.append(why)
+            print(f"the service would refuse smoother.{name}_q: {why}", file=sys.stderr)
     if args.write and refused:
         raise UsageError(f"{args.write}: not written (change the sample signal's Y_max or "
                          "T_car, or the noise)")

@@ -33,7 +33,7 @@ from companion.terrain.envelopes import (
 from companion.terrain.escape import ESCAPE_NAMES, bank_and_load_factor, escape_paths_ned
 from companion.terrain.grid import TerrainHealth
 from companion.terrain.ned import NedTerrain
-from companion.terrain.params import GpwsParams, escape_steps, path_steps
+from companion.terrain.params import GpwsParams, escape_starts, escape_steps, path_steps
 
 _LEVELS = (Alert.NONE, Alert.CAUTION, Alert.WARNING)
 _RANK = {Alert.NONE: 0, Alert.CAUTION: 1, Alert.WARNING: 2}
@@ -267,7 +267,7 @@ def _escape_search(params: GpwsParams, grid: _PathGrid, path: np.ndarray, clr: n
                   t_end - params.reaction_delay_s)
     if tau_max < 0.0:
         return None, None, True
-    tau = step * np.arange(math.floor(tau_max / step + 1e-9) + 1)
+    tau = step * np.arange(escape_starts(tau_max, step))
     s = tau + params.reaction_delay_s
     tt, pp, cc = t[:usable], path[:usable], clr[:usable]
     if usable >= 2:

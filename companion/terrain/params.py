@@ -19,6 +19,11 @@ def path_steps(horizon_s: float, path_dt_s: float) -> int:
     return math.ceil(horizon_s / path_dt_s - 1e-9)
 
 
+def escape_starts(search_s: float, delay_step_s: float) -> int:
+    """Escape start delays searched: 0, ``delay_step_s``, ... up to ``search_s``."""
+    return math.floor(search_s / delay_step_s + 1e-9) + 1
+
+
 def escape_steps(escape_duration_s: float, path_dt_s: float) -> int:
     """Steps of ``path_dt_s`` along one escape path, at least one."""
     return max(math.ceil(escape_duration_s / path_dt_s), 1)
