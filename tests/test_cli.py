@@ -55,7 +55,10 @@ def _tool(tmp_path, module_text: str) -> subprocess.CompletedProcess:
     """A command made by make_main whose one subcommand's module is ``module_text``,
     run as a real process (its signals are real)."""
     (tmp_path / "starting.py").write_text(module_text)
-    code = ("import sys\nfrom companion.service.subcommands import make_main\n"
+    # SIGINT as an interactive start has it: a parent started in the background by a
+    # script (``cmd &``) passes it on ignored, and Python then leaves it ignored
+    code = ("import signal, sys\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "from companion.service.subcommands import make_main\n"
             "main = make_main('tool', 'a tool', {'start': ('starting', 'starts')})\n"
             "sys.exit(main(['start']))\n")
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

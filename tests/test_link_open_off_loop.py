@@ -213,8 +213,11 @@ def test_a_peer_that_sends_bytes_but_no_frame_and_closes_is_redialled_with_backo
     link = ReconnectingLink(f"tcp:127.0.0.1:{srv.getsockname()[1]}", initial_s=0.05,
                             max_s=0.4, **KW)
     try:
+        # 2 s of it, then until the link is down (a connection it made last must have
+        # been accepted, closed and its end read, or the redial below never comes)
         deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline or (link.link is not None
+                                              and time.monotonic() < deadline + 5.0):
             try:
                 conn, _ = srv.accept()
                 accepted += 1
