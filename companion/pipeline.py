@@ -6,8 +6,8 @@ the smoothed state refers to t0 = (time of the IMU sample L samples back), and e
 time the IMU clock crosses an output tick (every 1/output_rate_hz of IMU time) the
 state at t0 is turned into a ``Prediction``:
 
-  attitude and position at t0 (interpolated; yaw and roll across ±pi the short way,
-  through the vertical on the Euler triple that is the same attitude)
+  attitude and position at t0 (interpolated: the attitude by slerp of its quaternion,
+  the path of a constant body rate, through the vertical and across ±pi the short way)
   -> a_G, d(a_G)/dt, A_G (Eqs. 9-11) -> NED -> Frenet frame, k1, k2, dk1/ds (Eqs. 1-2)
   -> helix (Eq. 5), series (Eq. 6), blend K_W -> Eq. 7 -> NED and cockpit view,
   plus the baselines (straight, constant acceleration, circular continuation) and the
@@ -92,8 +92,10 @@ from companion.estimation import SensorSmoother
 from companion.geometry.cg_kinematics import G_MPS2, cg_kinematics_floats
 from companion.geometry.frenet import FrenetStatus, frenet_state, torsion_from_rotation
 from companion.geometry.rotations import (
-    R_ned_from_body_floats,
-    interpolate_euler_floats,
+    R_ned_from_body_quat_floats,
+    euler_from_quat_floats,
+    quat_from_euler_floats,
+    slerp_floats,
     turn_rate_radps,
 )
 from companion.params import PipelineParams
@@ -138,8 +140,8 @@ def _finite6(a, b) -> bool:
 
 
 class _Ring:
-    """Fixed-size ring of time-stamped 3- or 6-vectors (attitude, or position + velocity),
-    in plain lists of ints and float tuples: read a few values per output, where numpy
+    """Fixed-size ring of time-stamped rows of floats (the attitude quaternion, or position
+    + velocity), in plain lists of ints and float tuples: read a few values per output, where numpy
     scalar indexing would cost more than the arithmetic."""
 
     def __init__(self, width: int, epoch_jump_us: int, capacity: int = RING_CAPACITY) -> None:
@@ -158,7 +160,7 @@ class _Ring:
     def push(self, time_us: int, *parts) -> bool:
         """Append a sample newer than the newest; an older one is dropped, an equal one
         replaces it, and one older by more than ``epoch_jump_us`` (a reboot, a new
-        log) starts the ring afresh. ``parts``: 3-vectors (arrays or float triples)."""
+        log) starts the ring afresh. ``parts``: vectors (arrays or float tuples)."""
         if self.count and time_us < self.newest_us - self.epoch_jump_us:
             self.clear()
         if self.count and time_us <= self.newest_us:
@@ -173,7 +175,7 @@ class _Ring:
         self.times[i] = time_us
         row: list[float] = []
         for p in parts:
-            row += (float(p[0]), float(p[1]), float(p[2]))
+            row += map(float, p)
         self.values[i] = tuple(row)
         self.newest_us = time_us
         return True
@@ -305,7 +307,7 @@ class Pipeline:
         self._stale_us = round(params.stale_after_s * 1e6)
         self._period_us = max(1, round(1e6 / pp.output_rate_hz))
         self._times = np.zeros(self._lag + 1, dtype=np.int64)  # IMU times, slot k % (L + 1)
-        self._att = _Ring(3, self._stale_us)
+        self._att = _Ring(4, self._stale_us)  # the attitude as a unit quaternion (w, x, y, z)
         self._pos = _Ring(6, self._stale_us)
         # scratch for the per-output numbers (the returned arrays are new each time)
         self._zero3 = np.zeros(3)
@@ -431,7 +433,7 @@ class Pipeline:
         if not (math.isfinite(e[0]) and math.isfinite(e[1]) and math.isfinite(e[2])):
             self.dropped_attitude += 1
             return
-        if not self._att.push(int(sample.time_us), e):
+        if not self._att.push(int(sample.time_us), quat_from_euler_floats(e[0], e[1], e[2])):
             self.dropped_attitude += 1
 
     def push_position(self, sample: PositionSample) -> None:
@@ -535,9 +537,10 @@ class Pipeline:
             alert=alert, gpws=gpws,
         )
 
-    def _state_at(self, t0_us: int, t_us: int) -> tuple[tuple[float, ...], list[float]] | None:
-        """Attitude (roll, pitch, yaw) and position + velocity (6 floats) at t0, or None
-        (NO_STATE)."""
+    def _state_at(self, t0_us: int, t_us: int
+                  ) -> tuple[tuple[float, ...], tuple[float, ...], list[float]] | None:
+        """Attitude at t0 as (roll, pitch, yaw) and as L_IB (9 floats, row major), and
+        position + velocity (6 floats) at t0, or None (NO_STATE)."""
         att, pos = self._att, self._pos
         if att.count == 0 or pos.count == 0:
             return None
@@ -545,9 +548,10 @@ class Pipeline:
         if t_us - att.newest_us > stale or t_us - pos.newest_us > stale:
             return None
         i0, i1, f = att.bracket(t0_us)
-        rpy = att.values[i0]
+        q = att.values[i0]
         if i0 != i1:
-            rpy = interpolate_euler_floats(*rpy, *att.values[i1], f)
+            q = slerp_floats(q, att.values[i1], f)
+        rpy = euler_from_quat_floats(*q)
         if t0_us >= pos.newest_us or pos.count == 1:
             # at or after the newest sample (or only one): dead-reckon with its velocity
             pv = list(pos.values[pos.head])
@@ -570,18 +574,17 @@ class Pipeline:
                 pv = [h00 * a[j] + h01 * b[j] + dt_s * (h10 * a[j + 3] + h11 * b[j + 3])
                       for j in (0, 1, 2)] + [d00 * (a[j] - b[j]) / dt_s + d10 * a[j + 3]
                                              + d11 * b[j + 3] for j in (0, 1, 2)]
-        return rpy, pv
+        return rpy, R_ned_from_body_quat_floats(*q), pv
 
     def _predict(self, t0_us: int, t_us: int, est: list[list[float]]) -> Prediction:
         state = self._state_at(t0_us, t_us)
         if state is None:
             return self._empty(Status.NO_STATE, t0_us, t_us)
-        (roll, pitch, yaw), pv = state
+        (roll, pitch, yaw), R, pv = state
         v = pv[3:]
         ax, ay, az, gx, gy, gz = est  # per channel: the signal, its derivatives
         af, afd = (ax[0], ay[0], az[0]), (ax[1], ay[1], az[1])
         w, dw, d2w = (gx[0], gy[0], gz[0]), (gx[1], gy[1], gz[1]), (gx[2], gy[2], gz[2])
-        R = R_ned_from_body_floats(roll, pitch, yaw)
         gb = (G_MPS2 * R[6], G_MPS2 * R[7], G_MPS2 * R[8])
         a_b, j_b, A_b = cg_kinematics_floats(af, afd, w, dw, d2w, gb, self._ra)
         a_n = _rot(R, a_b)

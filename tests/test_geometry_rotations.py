@@ -11,10 +11,13 @@ from companion.geometry.rotations import (
     R_ned_from_body,
     R_ned_from_body_floats,
     R_ned_from_body_quat,
+    R_ned_from_body_quat_floats,
+    euler_from_quat_floats,
     euler_from_R_ned_from_body,
     euler_rates_from_body_rates,
     interpolate_euler,
     quat_from_euler,
+    quat_from_euler_floats,
     turn_rate_radps,
     wrap_pi,
 )
@@ -95,8 +98,9 @@ def test_interpolation_crosses_the_yaw_wrap_the_short_way() -> None:
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """Angle of the rotation between two rotation matrices."""
-    return math.degrees(math.acos(min(1.0, max(-1.0, (np.trace(a.T @ b) - 1.0) / 2.0))))
+    """Angle of the rotation between two rotation matrices, from |a - b| = 2 sqrt(2)
+    sin(angle / 2) (the trace's acos is 1e-6 degree off for small angles)."""
+    return math.degrees(2.0 * math.asin(min(1.0, np.linalg.norm(a - b) / (2.0 * math.sqrt(2.0)))))
 
 
 def _about_body_y(R: np.ndarray, angle_rad: float) -> np.ndarray:
@@ -127,16 +131,52 @@ def test_interpolation_through_the_vertical_stays_on_the_attitude_path(zenith: b
             assert abs(e[1]) <= math.pi / 2 and abs(e[0]) <= math.pi and abs(e[2]) <= math.pi
 
 
-def test_interpolation_away_from_the_vertical_is_the_plain_one() -> None:
-    rng = np.random.default_rng(6)
-    e0s = _random_euler(rng, 2000) * [1.0, 0.9, 1.0]
-    for e0, d, f in zip(e0s, rng.normal(0.0, 0.05, (2000, 3)), rng.uniform(0.0, 1.0, 2000),
-                        strict=True):
-        e1 = e0 + d
-        got = interpolate_euler(e0, e1, f)
-        assert got[0] == wrap_pi(e0[0] + f * wrap_pi(e1[0] - e0[0]))
-        assert got[1] == e0[1] + f * (e1[1] - e0[1])
-        assert got[2] == wrap_pi(e0[2] + f * wrap_pi(e1[2] - e0[2]))
+def _expm_body(omega_dt: np.ndarray) -> np.ndarray:
+    """The rotation of a body turning by the rotation vector ``omega_dt`` (body axes)."""
+    angle = float(np.linalg.norm(omega_dt))
+    if angle == 0.0:
+        return np.eye(3)
+    k = omega_dt / angle
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
+
+
+@pytest.mark.parametrize("near_vertical", [False, True])
+def test_interpolation_follows_a_constant_body_rate_from_any_attitude(
+        near_vertical: bool) -> None:
+    """Between two samples 20 ms apart a body turning at a constant body rate (up to
+    1.5 rad/s about each axis) is where the interpolation puts it, and beyond the newer
+    sample too (fractions up to 2, the extrapolation past the newest sample), within
+    1e-6 degree: the Euler triples' own rounding near the vertical. Interpolating the
+    Euler angles put the attitude up to a degree off near the vertical (a third of the
+    step), and about a thousandth of a degree elsewhere."""
+    rng = np.random.default_rng(7 + near_vertical)
+    for _ in range(400):
+        e0 = _random_euler(rng, 1)[0]
+        if near_vertical:
+            e0[1] = math.copysign(math.pi / 2 - abs(rng.normal(0.0, 0.02)), rng.normal())
+        R0 = R_ned_from_body(e0)
+        omega_dt = rng.uniform(-1.5, 1.5, 3) * 0.02
+        e1 = euler_from_R_ned_from_body(R0 @ _expm_body(omega_dt))
+        for f in (0.0, 0.3, 0.5, 1.0, 1.7, 2.0):
+            got = R_ned_from_body(interpolate_euler(e0, e1, f))
+            assert _angle_deg(got, R0 @ _expm_body(f * omega_dt)) < 1e-6
+
+
+def test_euler_from_quaternion_round_trips_and_keeps_the_vertical_attitude() -> None:
+    rng = np.random.default_rng(8)
+    for e in _random_euler(rng, 2000):
+        q = quat_from_euler_floats(*e)
+        assert np.allclose(euler_from_quat_floats(*q), e, rtol=0.0, atol=1e-12)
+        assert np.allclose(R_ned_from_body_quat_floats(*q), R_ned_from_body(e).ravel(),
+                           rtol=0.0, atol=1e-15)
+    # at and next to the vertical: pitch to the last bits (asin(-R20) is 1e-8 off there),
+    # and roll and yaw (only their combination defined at it) give the same attitude
+    for pitch in (math.pi / 2, math.pi / 2 - 1e-9, -math.pi / 2, -math.pi / 2 + 1e-13):
+        e = np.array([0.7, pitch, -2.0])
+        got = np.array(euler_from_quat_floats(*quat_from_euler_floats(*e)))
+        assert abs(got[1] - pitch) < 1e-15
+        assert _angle_deg(R_ned_from_body(got), R_ned_from_body(e)) < 1e-9
 
 
 def test_bad_shapes_raise_value_errors_naming_the_argument() -> None:

@@ -21,7 +21,6 @@ from companion.link.decode import (
     RawOrigin,
     RawPosition,
     StreamFramer,
-    _euler_from_quaternion,
     _frame_at,
     crc16_mcrf4xx,
     iter_tlog,
@@ -123,7 +122,6 @@ def test_quaternion_gives_the_3_2_1_euler_angles() -> None:
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
     q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
          cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-    assert np.allclose(_euler_from_quaternion(*q), (roll, pitch, yaw), atol=1e-12)
     msg = mavlink.MAVLink_attitude_quaternion_message(500, *q, 0, 0, 0, [0, 0, 0, 0])
     r, _ = _decode_one(_pack(msg))
     assert np.allclose(r.euler_rad, (roll, pitch, yaw), atol=1e-6)

@@ -17,7 +17,6 @@ import math
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
-HALF_PI = 0.5 * math.pi
 
 
 def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | float:
@@ -143,36 +142,86 @@ def pitch_rate_radps(roll: float, q_radps: float, r_radps: float) -> float:
     return q_radps * math.cos(roll) - r_radps * math.sin(roll)
 
 
+def quat_from_euler_floats(roll: float, pitch: float, yaw: float
+                           ) -> tuple[float, float, float, float]:
+    """``quat_from_euler`` of one attitude: the unit quaternion (w, x, y, z) as 4 floats."""
+    hr, hp, hy = 0.5 * roll, 0.5 * pitch, 0.5 * yaw
+    cr, sr = math.cos(hr), math.sin(hr)
+    cp, sp = math.cos(hp), math.sin(hp)
+    cy, sy = math.cos(hy), math.sin(hy)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def euler_from_quat_floats(w: float, x: float, y: float, z: float
+                           ) -> tuple[float, float, float]:
+    """3-2-1 Euler angles (roll, pitch, yaw) of a unit quaternion (w, x, y, z); roll and
+    yaw in [-pi, pi), pitch in [-pi/2, pi/2].
+
+    From the quaternion's half-angle form: (w + y) + i (x - z) = (c + s) e^(i (roll -
+    yaw) / 2) and (w - y) + i (x + z) = (c - s) e^(i (roll + yaw) / 2), with c, s the
+    cosine and sine of pitch / 2. Well conditioned at every attitude: the matrix form
+    (asin(-R20) for pitch, atan2 of R21, R22 for roll) loses 1e-8 rad of pitch and 1e-7
+    of the attitude next to the vertical. There only roll - yaw (nose up) or roll + yaw
+    (nose down) is defined; the other comes out as whatever the rounding makes it, and
+    the triple is still the attitude.
+    """
+    ur, ui = w + y, x - z
+    vr, vi = w - y, x + z
+    half_diff = math.atan2(ui, ur)
+    half_sum = math.atan2(vi, vr)
+    pitch = 0.5 * math.pi - 2.0 * math.atan2(math.hypot(vr, vi), math.hypot(ur, ui))
+    roll = half_sum + half_diff
+    yaw = half_sum - half_diff
+    return ((roll + math.pi) % TWO_PI - math.pi, pitch, (yaw + math.pi) % TWO_PI - math.pi)
+
+
+def R_ned_from_body_quat_floats(w: float, x: float, y: float, z: float) -> tuple[float, ...]:
+    """``R_ned_from_body_quat`` of one unit quaternion as 9 floats, row major."""
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+def slerp_floats(a: tuple[float, float, float, float], b: tuple[float, float, float, float],
+                 frac: float) -> tuple[float, float, float, float]:
+    """The attitude a fraction ``frac`` of the way from unit quaternion ``a`` to ``b``
+    along the shorter rotation between them, at a constant rate (slerp); ``frac`` > 1
+    goes on at that rate (extrapolation).
+
+    A body that turns at a constant body rate between two samples follows exactly this
+    path, whatever the attitude: interpolating Euler angles does not (near the vertical,
+    0.4 degree off between 50 Hz samples at 1 rad/s). The rotation a^-1 b is taken as
+    half-angle atan2(|v|, w), well conditioned for small steps.
+    """
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    dw = aw * bw + ax * bx + ay * by + az * bz  # d = conj(a) b, in a's body axes
+    dx = aw * bx - ax * bw - ay * bz + az * by
+    dy = aw * by + ax * bz - ay * bw - az * bx
+    dz = aw * bz - ax * by + ay * bx - az * bw
+    if dw < 0.0:  # q and -q are the same attitude: the shorter way
+        dw, dx, dy, dz = -dw, -dx, -dy, -dz
+    sin_half = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if sin_half > 0.0:
+        half = frac * math.atan2(sin_half, dw)
+        cw, k = math.cos(half), math.sin(half) / sin_half
+    else:
+        cw, k = 1.0, 0.0
+    ex, ey, ez = k * dx, k * dy, k * dz
+    return (aw * cw - ax * ex - ay * ey - az * ez, aw * ex + ax * cw + ay * ez - az * ey,
+            aw * ey - ax * ez + ay * cw + az * ex, aw * ez + ax * ey - ay * ex + az * cw)
+
+
 def interpolate_euler_floats(r0: float, p0: float, y0: float, r1: float, p1: float, y1: float,
                             frac: float) -> tuple[float, float, float]:
-    """Roll, pitch, yaw a fraction ``frac`` of the way from attitude 0 to attitude 1.
-
-    Roll and yaw differences go the short way round the ±pi wrap. Near a vertical
-    attitude (pitch ±pi/2) the same attitude has a second Euler triple (r + pi, pi - p,
-    y + pi): an attitude that passes through the vertical between two samples jumps from
-    one triple to the other (roll and yaw by about pi), and interpolating those numbers
-    can give an attitude up to 180 degrees off. When roll or yaw changes by more than
-    pi/2, the triple of attitude 1 closer to attitude 0 is used; the result is brought
-    back to pitch within [-pi/2, pi/2], roll and yaw within [-pi, pi). Valid for small
-    steps (samples at tens of Hz); ``frac`` > 1 extrapolates.
+    """Roll, pitch, yaw a fraction ``frac`` of the way from attitude 0 to attitude 1, by
+    ``slerp_floats`` of their quaternions: across the ±pi wraps the short way, and
+    through the vertical (where the Euler triple jumps, roll and yaw by about pi) on the
+    attitude path. ``frac`` > 1 extrapolates.
     """
-    dr = (r1 - r0 + math.pi) % TWO_PI - math.pi
-    dp = p1 - p0
-    dy = (y1 - y0 + math.pi) % TWO_PI - math.pi
-    if abs(dr) > HALF_PI or abs(dy) > HALF_PI:
-        ar = (r1 - r0) % TWO_PI - math.pi  # r1 + pi - r0, wrapped
-        ap = (math.pi - p1 - p0 + math.pi) % TWO_PI - math.pi
-        ay = (y1 - y0) % TWO_PI - math.pi
-        if abs(ar) + abs(ap) + abs(ay) < abs(dr) + abs(dp) + abs(dy):
-            dr, dp, dy = ar, ap, ay
-    r = r0 + frac * dr
-    p = p0 + frac * dp
-    y = y0 + frac * dy
-    if p > HALF_PI:
-        p, r, y = math.pi - p, r + math.pi, y + math.pi
-    elif p < -HALF_PI:
-        p, r, y = -math.pi - p, r + math.pi, y + math.pi
-    return ((r + math.pi) % TWO_PI - math.pi, p, (y + math.pi) % TWO_PI - math.pi)
+    return euler_from_quat_floats(*slerp_floats(quat_from_euler_floats(r0, p0, y0),
+                                                quat_from_euler_floats(r1, p1, y1), frac))
 
 
 def interpolate_euler(e0: np.ndarray, e1: np.ndarray, frac: float) -> np.ndarray:

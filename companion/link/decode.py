@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+from companion.geometry.rotations import euler_from_quat_floats
 from companion.link.mav import mavlink
 from companion.link.timebase import MAX_TIME_US
 
@@ -379,16 +380,6 @@ class DecodeLimits:
 _ATT_TOL_RAD = 1e-3
 
 
-def _euler_from_quaternion(w: float, x: float, y: float, z: float
-                           ) -> tuple[float, float, float]:
-    """3-2-1 Euler angles (roll, pitch, yaw) of the NED-to-body rotation q = (w, x, y, z)."""
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    s = 2.0 * (w * y - z * x)
-    pitch = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
 class Decoder:
     """Validated readings of the configured vehicle's messages.
 
@@ -542,7 +533,7 @@ class Decoder:
             return None
         k = 1.0 / math.sqrt(norm2)
         self.accepted["ATTITUDE_QUATERNION"] += 1
-        return RawAttitude(ms, _euler_from_quaternion(w * k, x * k, y * k, z * k))
+        return RawAttitude(ms, euler_from_quat_floats(w * k, x * k, y * k, z * k))
 
     def _position(self, f: tuple):
         ms, x, y, z, vx, vy, vz = f
