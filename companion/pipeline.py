@@ -40,7 +40,9 @@ Intrinsic variables, ``PredictionParams.intrinsics``:
     lag: a pull-up the attitude has stopped fades, a push-over it keeps flying is
     kept), from the averages with weight K_W times exp(-(tilt/AXIS_TILT_RAD)^2)
     of the averaged Frenet helix axis' tilt from the vertical, the rest from the
-    instantaneous values plus the heading-rate trend. Near (transients): the series,
+    instantaneous values plus the heading-rate trend; within 30 degrees of a vertical
+    path or attitude, blended toward the averaged Frenet helix (Eq. 5), which has no
+    vertical axis to lose (``intrinsics.settling_weight``). Near (transients): the series,
     its weight (1 - K_W) fading as 1/(1 + (h/SERIES_HORIZON_S)^4) with the horizon: a
     third-order expansion is a short-range predictor.
   ``helix_pred_ned_m`` is the Frenet helix (Eq. 5) of the averaged intrinsics;
@@ -106,6 +108,7 @@ from companion.prediction.helix import helix_frenet, helix_frenet_tangent
 from companion.prediction.intrinsics import (
     GyroIntrinsics,
     SplitTurns,
+    settling_weight,
     vertical_axis_weight,
 )
 from companion.prediction.series import (
@@ -641,9 +644,14 @@ class Pipeline:
             wf = kw
             if fh.status is FrenetStatus.OK:
                 wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
-            turns, weights = self._gyro.far_turns(v, speed, roll, pitch, a_avg_n, w_avg_n,
-                                                  a_n, w, dw, psi_dot, wf)
+            turns, weights = self._gyro.far_turns(v, speed, roll, pitch, yaw, a_avg_n,
+                                                  w_avg_n, a_n, w, dw, psi_dot, wf)
             far_d, far_t = self._turns.near(v, turns, weights).tolist()
+            flat = fh.status is FrenetStatus.STRAIGHT
+            sw = settling_weight(v, speed, pitch)
+            if sw < 1.0:  # near the vertical: toward the averaged Frenet helix
+                far_d, far_t = (x.tolist() for x in _toward_helix(
+                    sw, far_d, far_t, k1h, k2h, flat, fh, np.array(s_near), speed))
             # the blend, the series weighing ws = (1 - K_W) fade(h); the state at t0 first,
             # then the positions, then the velocities (one array below)
             x0, y0, z0 = pv[0], pv[1], pv[2]
@@ -667,8 +675,8 @@ class Pipeline:
             pos0, vel, pred_ned, pred_vel = rows[0], rows[1], rows[2:2 + nh], rows[2 + nh:]
             d_ser = ser_d
             helix_ned_m = path_ned_m = None
-            avg_helix = (k1h, k2h, fh.status is FrenetStatus.STRAIGHT, s_near, fh)
-            far_series = (k1, k2, dk1, speed, fs)
+            avg_helix = (k1h, k2h, flat, s_near, fh)
+            far_series = (k1, k2, dk1, speed, fs, sw)
         else:
             pos0, vel = np.array(pv[:3]), np.array(pv[3:])
             F = np.array((fs.t, fs.n, fs.b))  # rows t, n, b: dR_F @ F = L_IF dR_F
@@ -756,7 +764,7 @@ class Pipeline:
                 # the blend on the GPWS grid: the settling turn's rest, and the series
                 # (Eq. 6 with s = |V| h, a cubic in h) weighted (1 - K_W) fade(h) as
                 # (fade h, fade h^2, fade h^3) @ coefficients @ frame
-                k1, k2, dk1, speed, fs = rest.far_series
+                k1, k2, dk1, speed, fs, sw = rest.far_series
                 F = np.array((fs.t, fs.n, fs.b))
                 c1 = (1.0 - kw) * speed
                 c2 = c1 * speed
@@ -764,6 +772,10 @@ class Pipeline:
                 coef = np.array(((c1, 0.0, 0.0), (0.0, 0.5 * k1 * c2, 0.0),
                                  (-k1 * k1 * c3, dk1 * c3, k1 * k2 * c3)))
                 path = self._turns.far()[0]
+                if sw < 1.0:
+                    k1h, k2h, flat, _, fh = rest.avg_helix
+                    path = _toward_helix(sw, path, None, k1h, k2h, flat, fh,
+                                         speed * self._path_t, speed)[0]
                 path *= speed
                 path *= 1.0 - (1.0 - kw) * self._series_fade[nh:]
                 path += self._fade_powers_far @ (coef @ F)
@@ -798,6 +810,25 @@ class _Rest(NamedTuple):
     avg_helix: tuple | None
     path_ned_m: np.ndarray | None
     far_series: tuple | None
+
+
+def _toward_helix(weight: float, disp, tan, k1: float, k2: float, flat: bool, frame,
+                  s_m: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """The far path near the vertical: ``weight`` times the settling turn's displacements
+    per unit speed ``disp`` (and unit tangents ``tan``, if not None) plus the rest times
+    the Frenet helix (Eq. 5) of k1, k2 (a straight line when ``flat``) in ``frame`` at
+    arc lengths ``s_m``, as new (H, 3) arrays (``settling_weight``)."""
+    F = np.array((frame.t, frame.n, frame.b))
+    if flat:
+        k1 = k2 = 0.0
+    c = 1.0 - weight
+    d = np.multiply(disp, weight)
+    d += (c / speed) * (helix_frenet(k1, k2, s_m) @ F)
+    if tan is None:
+        return d, None
+    t = np.multiply(tan, weight)
+    t += c * (helix_frenet_tangent(k1, k2, s_m) @ F)
+    return d, t
 
 
 def _rot(R: tuple[float, ...], x: tuple[float, float, float] | list[float]

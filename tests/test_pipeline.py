@@ -79,6 +79,53 @@ def test_a_steady_push_over_or_pull_up_is_predicted_on_its_vertical_circle(
         assert o.kw == 1.0
 
 
+LOOP_PASSAGES = {"loop_top": 80.0, "dive_pull_through": -100.0}  # gamma at 60 s, deg
+
+
+def _loop_errors(mode: str, gamma_deg: float, noise_seed: int | None = None) -> np.ndarray:
+    """(outputs, horizons) errors over the distance flown of a 0.3 rad/s pull-up at
+    120 m/s through the vertical (gamma from gamma_deg - 18 to + 18 degrees), with the
+    F-16 stream's IMU noise (0.01 g, 0.1 deg/s) when ``noise_seed`` is given."""
+    flight = SteadyPushOver(path_rate_radps=0.3, gamma0_rad=math.radians(gamma_deg))
+    stream = samples(flight, 59.0, 3.0)
+    if noise_seed is not None:
+        rng = np.random.default_rng(noise_seed)
+        stream = [(k, ImuSample(s.time_us, s.accel_body_mps2 + rng.normal(0.0, 0.0981, 3),
+                                s.gyro_body_radps + rng.normal(0.0, 0.001745, 3)))
+                  if k == "imu" else (k, s) for k, s in stream]
+    p = Pipeline(_params(flight, mode, horizons_s=(1.0, 2.0, 3.0, 5.0)))
+    outs = [o for o in _run(p, stream) if o.status is Status.OK]
+    assert len(outs) >= 50
+    return np.array([np.linalg.norm(o.pred_ned_m - flight.position(o.t0_us * 1e-6
+                                                                   + o.horizons_s), axis=1)
+                     / (flight.speed_mps * o.horizons_s) for o in outs])
+
+
+@pytest.mark.parametrize("mode", ["paper", "gyro"])
+@pytest.mark.parametrize("gamma_deg", LOOP_PASSAGES.values(), ids=LOOP_PASSAGES.keys())
+def test_a_loop_through_the_vertical_is_predicted_on_its_circle(mode: str,
+                                                                gamma_deg: float) -> None:
+    """Over the top of a loop and through the bottom of a vertical dive: within 3e-5 of
+    the distance flown (the smoother's lag on the specific force, which turns with the
+    body). Gyro mode's turn about the vertical read the nose's pitch rate with the sign
+    of the body's Euler triple, which flips at the vertical before the path's does: 90 %
+    of the distance off at 5 s, twice per passage."""
+    assert np.max(_loop_errors(mode, gamma_deg)) < 3e-5
+
+
+@pytest.mark.parametrize("gamma_deg", LOOP_PASSAGES.values(), ids=LOOP_PASSAGES.keys())
+def test_gyro_mode_through_the_vertical_with_sensor_noise_stays_on_the_circle(
+        gamma_deg: float) -> None:
+    """With sensor noise: heading and its rates are amplified by 1/cos near a vertical
+    path (chi' from a_G over v_h^2, psi' over cos theta), so there the far path is the
+    averaged Frenet helix instead of the turn about the vertical. Within 1 % at 1 s and
+    10 % at 5 s at every output (it was 8 % and 87 %), and a tenth of paper mode's
+    median error."""
+    gyro, paper = _loop_errors("gyro", gamma_deg, 0), _loop_errors("paper", gamma_deg, 0)
+    assert np.max(gyro[:, 0]) < 0.01 and np.max(gyro[:, -1]) < 0.1
+    assert np.all(np.median(gyro, axis=0) < 0.1 * np.median(paper, axis=0))
+
+
 def test_status_is_settling_then_ok_at_the_output_rate() -> None:
     turn = SteadyTurn()
     p = Pipeline(_params(turn))

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from companion.geometry.rotations import R_ned_from_body
+from companion.geometry.rotations import R_ned_from_body, euler_from_R_ned_from_body
 from companion.samples import AttitudeSample, ImuSample, PositionSample
 
 G = 9.80665
@@ -104,8 +104,9 @@ class SteadyTurn:
 class SteadyPushOver:
     """A vertical circle, wings level, heading north: the flight-path angle changes at the
     constant rate ``path_rate_radps`` (negative: a push-over, the nose going down) and
-    the body pitches with the path at the angle of attack ``alpha_rad``. Same interface
-    as ``SteadyTurn`` (while |gamma + alpha| < 90 deg)."""
+    the body pitches with the path at the angle of attack ``alpha_rad``, through the
+    vertical too (a loop: the Euler triple then flips to roll and yaw pi). Same interface
+    as ``SteadyTurn``."""
 
     path_rate_radps: float = -0.04
     speed_mps: float = 120.0
@@ -135,7 +136,8 @@ class SteadyPushOver:
     def euler(self, t_s: np.ndarray) -> np.ndarray:
         g = self._gamma(t_s)
         z = np.zeros_like(g)
-        return np.stack([z, g + self.alpha_rad, z], axis=-1)
+        return euler_from_R_ned_from_body(R_ned_from_body(np.stack([z, g + self.alpha_rad, z],
+                                                                   axis=-1)))
 
     def gyro(self, t_s: np.ndarray) -> np.ndarray:
         t = np.asarray(t_s, float)

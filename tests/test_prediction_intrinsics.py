@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -19,6 +20,7 @@ from companion.prediction.intrinsics import (
     path_rates,
     settling_path,
     settling_turn,
+    settling_weight,
     significant,
     vertical_axis_weight,
 )
@@ -269,9 +271,49 @@ def test_far_path_of_a_steady_turn_is_the_circle_whatever_the_weight() -> None:
     for wf in (1.0, 0.3, 0.0):
         omega_ned = R_ned_from_body(np.array([roll, 0.0, chi])) @ np.array(omega)
         d, tan = settling_path(g.grid, vel, *g.far_turns(
-            vel, vh, roll, 0.0, acc, omega_ned, acc, omega, (0.0, 0.0, 0.0), w_turn, wf))
+            vel, vh, roll, 0.0, chi, acc, omega_ned, acc, omega, (0.0, 0.0, 0.0), w_turn, wf))
         assert np.max(np.linalg.norm(d - ref, axis=1) / (vh * H)) < 1e-12
         assert np.max(np.abs(np.linalg.norm(tan, axis=1) - 1.0)) < 1e-12
+
+
+def test_settling_weight_gives_way_to_the_helix_near_a_vertical_path_or_attitude() -> None:
+    """1 (the settling turn only) up to 60 degrees of climb or dive, 0 (the Frenet helix
+    only) within 5 degrees of the vertical, falling in between; the body's pitch counts
+    as much as the path's angle."""
+    def w(gamma_deg: float, pitch_deg: float | None = None) -> float:
+        g = math.radians(gamma_deg)
+        vel = (120.0 * math.cos(g) * 0.6, 120.0 * math.cos(g) * 0.8, -120.0 * math.sin(g))
+        return settling_weight(vel, 120.0, math.radians(gamma_deg if pitch_deg is None
+                                                        else pitch_deg))
+
+    assert w(0.0) == w(59.9) == w(-59.9) == 1.0
+    assert w(85.1) == w(-89.0) == w(90.0) == w(10.0, 86.0) == 0.0
+    inside = [w(g) for g in np.linspace(60.5, 84.5, 25)]
+    assert all(1.0 > a > b > 0.0 for a, b in itertools.pairwise(inside))
+    assert w(70.0, 80.0) == w(80.0) and w(-70.0, -80.0) == w(80.0)
+
+
+def test_far_turns_are_the_same_for_either_euler_triple_of_the_attitude() -> None:
+    """Just past the vertical the body's Euler triple flips to (roll + pi, pi - pitch,
+    yaw + pi) while the path's heading has not yet (the nose leads the path by the angle
+    of attack): the same attitude and the same body rates, so the same far path. The
+    nose's pitch rate theta' changes sign with the triple, and read as it was it put a
+    pull-up through the vertical 90 % of its distance off at 5 s."""
+    g = GyroIntrinsics(H, 0.027, 5e-4, 0.0166, 3.0)
+    gamma, alpha, q = math.radians(88.5), math.radians(3.0), 0.3  # path 88.5, nose 91.5 deg
+    vel = (120.0 * math.cos(gamma), 0.0, -120.0 * math.sin(gamma))
+    acc = (-120.0 * q * math.sin(gamma), 0.0, -120.0 * q * math.cos(gamma))
+    omega = (0.0, q, 0.0)
+    nose = gamma + alpha
+    triples = [(0.0, nose, 0.0), (math.pi, math.pi - nose, math.pi)]  # the same attitude
+    assert np.allclose(R_ned_from_body(np.array(triples[0])),
+                       R_ned_from_body(np.array(triples[1])), atol=1e-12)
+    omega_ned = tuple(R_ned_from_body(np.array(triples[0])) @ np.array(omega))
+    turns = [g.far_turns(vel, 120.0, *e, acc, omega_ned, acc, omega, (0.0, 0.0, 0.0),
+                         0.0, 0.0) for e in triples]
+    assert turns[0] == turns[1]
+    (_, gp, _, _, _, gb), = turns[1][0]
+    assert gp == pytest.approx(q) and gb == pytest.approx(q)
 
 
 def test_constructors_name_the_bad_argument() -> None:

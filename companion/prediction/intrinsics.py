@@ -38,6 +38,12 @@ x -> x (1 - exp(-(x / (k sigma))^2)), ``k = SIGNIFICANCE_SIGMAS`` and sigma the 
 steady-state noise of that quantity, so steady and straight flight get no spurious
 curvature, trend or pull-up while real ones pass nearly unchanged.
 
+Near a vertical path or attitude (``settling_weight``) the settling turn gives way to the
+Frenet helix (Eq. 5) of the averaged intrinsics: a turn about the vertical has no
+heading there, and its rates, from a_G over v_h^2 and from the gyros over cos theta,
+amplify the noise without bound. A loop, or the pull-through of a vertical dive, is a
+helix about a horizontal axis, which the Frenet helix describes at any attitude.
+
 ``GyroIntrinsics`` composes these for the pipeline: ``average`` once per output, then
 ``far_turns``, the settling path's turns with the steady weight (K_W times the
 vertical-axis weight of the averaged Frenet helix) that blends the steady model
@@ -64,6 +70,12 @@ PATH_LAG_S = 1.0  # the path's rates converge to the body's with this time const
 TREND_S = 0.5  # the heading-rate trend of a transient is carried this long
 SIGNIFICANCE_SIGMAS = 2.0  # corrections below ~this many noise sigmas are shrunk away
 PANEL_S = 0.25  # Simpson panel width of the far-range path's integral
+# near a vertical path or attitude the settling turn gives way to the Frenet helix: fully
+# within VERTICAL_ONLY_HELIX_RAD of the vertical, not at all beyond VERTICAL_FADE_RAD
+VERTICAL_ONLY_HELIX_RAD = math.radians(5.0)
+VERTICAL_FADE_RAD = math.radians(30.0)
+_SIN_ONLY_HELIX = math.sin(VERTICAL_ONLY_HELIX_RAD)
+_SIN_FADE = math.sin(VERTICAL_FADE_RAD)
 _MIN_VH_MPS = 1e-3
 
 
@@ -379,6 +391,28 @@ class _SettlingPath:
         return out
 
 
+def settling_weight(vel_ned_mps, speed_mps: float, pitch_rad: float) -> float:
+    """Weight of the settling turn (the rest: the Frenet helix, Eq. 5) by how far the path
+    and the body are from the vertical: 1 beyond ``VERTICAL_FADE_RAD`` of it, 0 within
+    ``VERTICAL_ONLY_HELIX_RAD``, a smoothstep in the cosine of the path angle (or of the
+    pitch, the smaller) between.
+
+    The settling turn is a turn about the vertical in heading and flight-path angle:
+    heading and its rates are undefined at a vertical path and amplified by 1/cos near
+    one (chi' = (v_n a_e - v_e a_n)/v_h^2, psi' = (q sin phi + r cos phi)/cos theta), so
+    in a loop or the pull-through of a vertical dive the noise of a_G and the gyros
+    grows without bound there (with the F-16's sensor noise, 60 % of the distance off at
+    5 s within 5 degrees of the vertical). The Frenet helix has no such axis."""
+    vn, ve = float(vel_ned_mps[0]), float(vel_ned_mps[1])
+    c = min(math.sqrt(vn * vn + ve * ve) / speed_mps, math.cos(pitch_rad))
+    if c >= _SIN_FADE:
+        return 1.0
+    if c <= _SIN_ONLY_HELIX:
+        return 0.0
+    x = (c - _SIN_ONLY_HELIX) / (_SIN_FADE - _SIN_ONLY_HELIX)
+    return x * x * (3.0 - 2.0 * x)
+
+
 def vertical_axis_weight(t, b, k1_per_m: float, k2_per_m: float,
                          tilt_rad: float = AXIS_TILT_RAD) -> float:
     """exp(-(tilt/tilt_rad)^2), tilt the angle between the helix axis (the Darboux vector
@@ -504,7 +538,7 @@ class GyroIntrinsics:
         return (cp_s, gp_s, cp_s + significant(cb - cp, sig_lead),
                 gp_s + significant(gb - gp, sig_lead))
 
-    def far_turns(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float,
+    def far_turns(self, vel_ned_mps, speed_mps: float, roll: float, pitch: float, yaw: float,
                   a_avg_ned_mps2, w_avg_ned_radps, a_ned_mps2, omega_body_radps,
                   domega_body_radps2, heading_rate_radps: float, steady_weight: float
                   ) -> tuple[tuple, tuple[float, ...]]:
@@ -513,7 +547,10 @@ class GyroIntrinsics:
         ``steady_weight`` (0..1) of the steady model (averaged a_G, and w in NED); the
         rest goes to the transient model: instantaneous path rates (a_G), the nose's
         heading rate ``heading_rate_radps`` psi' and pitch rate theta' (its lead over
-        gamma'_p shrunk to its significance), and the trend psi'' of psi' over ``TREND_S``
+        gamma'_p shrunk to its significance; with the sign of the Euler triple whose yaw is
+        the path's heading: across the vertical the body's triple flips to (roll + pi,
+        pi - pitch, yaw + pi) before or after the path's does, and theta' with it), and the
+        trend psi'' of psi' over ``TREND_S``
         (shorter when the bank rate decays: the roll stops in |phi'/phi''|, the trend is
         carried half of that). The transient reads a roll about the velocity as the start
         of a turn, psi' leading the new turn by p tan(theta): in a reversal it is; in a
@@ -529,6 +566,8 @@ class GyroIntrinsics:
         cpi, gpi = path_rates(vel_ned_mps, a_ned_mps2)
         sig_lead = self._lead_sigma(speed_mps)
         theta_d = pitch_rate_radps(roll, float(omega_body_radps[1]), float(omega_body_radps[2]))
+        if float(vel_ned_mps[0]) * math.cos(yaw) + float(vel_ned_mps[1]) * math.sin(yaw) < 0.0:
+            theta_d = -theta_d
         gbi = gpi + significant(theta_d - gpi, sig_lead)
         psi_dd, phi_d, phi_dd = heading_rate_trend(roll, pitch, omega_body_radps,
                                                    domega_body_radps2)
