@@ -160,10 +160,10 @@ class _Ring:
         self.count = 0
         self.head = -1
 
-    def push(self, time_us: int, *parts) -> bool:
+    def push(self, time_us: int, row: tuple[float, ...]) -> bool:
         """Append a sample newer than the newest; an older one is dropped, an equal one
         replaces it, and one older by more than ``epoch_jump_us`` (a reboot, a new
-        log) starts the ring afresh. ``parts``: vectors (arrays or float tuples)."""
+        log) starts the ring afresh. ``row``: the sample's floats."""
         if self.count and time_us < self.newest_us - self.epoch_jump_us:
             self.clear()
         if self.count and time_us <= self.newest_us:
@@ -176,10 +176,7 @@ class _Ring:
             self.head = i
             self.count = min(self.count + 1, self.capacity)
         self.times[i] = time_us
-        row: list[float] = []
-        for p in parts:
-            row += map(float, p)
-        self.values[i] = tuple(row)
+        self.values[i] = row
         self.newest_us = time_us
         return True
 
@@ -445,7 +442,8 @@ class Pipeline:
         if not _finite6(p, v):
             self.dropped_position += 1
             return
-        if not self._pos.push(int(sample.time_us), p, v):
+        if not self._pos.push(int(sample.time_us), (float(p[0]), float(p[1]), float(p[2]),
+                                                    float(v[0]), float(v[1]), float(v[2]))):
             self.dropped_position += 1
 
     def push_imu(self, sample: ImuSample) -> Prediction | None:

@@ -156,7 +156,7 @@ def quat_from_euler_floats(roll: float, pitch: float, yaw: float
 def euler_from_quat_floats(w: float, x: float, y: float, z: float
                            ) -> tuple[float, float, float]:
     """3-2-1 Euler angles (roll, pitch, yaw) of a unit quaternion (w, x, y, z); roll and
-    yaw in [-pi, pi), pitch in [-pi/2, pi/2].
+    yaw in [-pi, pi], pitch in [-pi/2, pi/2].
 
     From the quaternion's half-angle form: (w + y) + i (x - z) = (c + s) e^(i (roll -
     yaw) / 2) and (w - y) + i (x + z) = (c - s) e^(i (roll + yaw) / 2), with c, s the
