@@ -39,10 +39,13 @@ Intrinsic variables, ``PredictionParams.intrinsics``:
     and flight-path angle rates go from the path's rates to the body's with the path
     lag: a pull-up the attitude has stopped fades, a push-over it keeps flying is
     kept), from the averages with weight K_W times exp(-(tilt/AXIS_TILT_RAD)^2)
-    of the averaged Frenet helix axis' tilt from the vertical, the rest from the
-    instantaneous values plus the heading-rate trend; within 30 degrees of a vertical
-    path or attitude, blended toward the averaged Frenet helix (Eq. 5), which has no
-    vertical axis to lose (``intrinsics.settling_weight``). Near (transients): the series,
+    of the averaged Frenet helix axis' tilt from the vertical. Steady flight about a
+    tilted axis (a loop, a banked loop; K_W times the rest, once the average spans
+    ESTABLISHED_OUTPUTS outputs) is the averaged Frenet helix itself (Eq. 5). The rest,
+    the transients: the settling turn from the instantaneous values plus the
+    heading-rate trend. Within 30 degrees of a vertical path or attitude the settling
+    turns give way to the averaged Frenet helix, which has no vertical axis to lose
+    (``intrinsics.settling_weight``). Near (transients): the series,
     its weight (1 - K_W) fading as 1/(1 + (h/SERIES_HORIZON_S)^4) with the horizon: a
     third-order expansion is a short-range predictor.
   ``helix_pred_ned_m`` is the Frenet helix (Eq. 5) of the averaged intrinsics;
@@ -133,6 +136,8 @@ MAX_FILLED_SAMPLES = 3  # missing IMU samples bridged without restarting the smo
 EDGES_PER_CONE = 4
 SERIES_HORIZON_S = 1.6  # gyro mode: the series' weight halves at this horizon
 STRAIGHT_EXIT_FACTOR = 2.0  # straight flight ends above this times straight_accel_mps2,
+ESTABLISHED_OUTPUTS = 10  # gyro mode: a steady average spanning this many outputs is
+# established (a tilted helix axis is then steady flight, not the start of a transient)
 STRAIGHT_EXIT_SIGMAS = 3.7  # or this many sigmas of a_n's noise (Rayleigh: 1e-3 beyond)
 
 
@@ -639,14 +644,23 @@ class Pipeline:
             # turn's integral (the live output step); the GPWS grid in _rest_fields.
             s_near = [speed * x for x in self._h_list]
             ser_d, ser_t = series_ned_floats(k1, k2, dk1, s_near, fs.t, fs.n, fs.b)
-            wf = kw
+            vaw = 1.0
             if fh.status is FrenetStatus.OK:
-                wf *= vertical_axis_weight(fh.t, fh.b, k1h, k2h)
+                vaw = vertical_axis_weight(fh.t, fh.b, k1h, k2h)
+            # steady (K_W) about a vertical axis: the steady settling turn; steady about a
+            # tilted axis, once the average is established: the averaged Frenet helix;
+            # the rest (transients): the transient settling turn
+            n_avg = self._gyro.average.count
+            est = min(1.0, (n_avg - 1) / (ESTABLISHED_OUTPUTS - 1))
+            w_steady = kw * vaw
+            w_tilted = kw * (1.0 - vaw) * est
+            w_settle = 1.0 - w_tilted
+            wf = w_steady / w_settle if w_settle > 0.0 else 1.0
             turns, weights = self._gyro.far_turns(v, speed, roll, pitch, yaw, a_avg_n,
                                                   w_avg_n, a_n, w, dw, psi_dot, wf)
             far_d, far_t = self._turns.near(v, turns, weights).tolist()
             flat = fh.status is FrenetStatus.STRAIGHT
-            sw = settling_weight(v, speed, pitch)
+            sw = settling_weight(v, speed, pitch) * w_settle
             if sw < 1.0:  # near the vertical: toward the averaged Frenet helix
                 far_d, far_t = (x.tolist() for x in _toward_helix(
                     sw, far_d, far_t, k1h, k2h, flat, fh, np.array(s_near), speed))

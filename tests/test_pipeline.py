@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_pipeline_flight import SteadyPushOver, SteadyTurn, feed, samples
+from test_pipeline_flight import SteadyBodyMotion, SteadyPushOver, SteadyTurn, feed, samples
 
 from companion.params import ConeParams, PipelineParams, PredictionParams
 from companion.pipeline import Pipeline
@@ -124,6 +124,33 @@ def test_gyro_mode_through_the_vertical_with_sensor_noise_stays_on_the_circle(
     gyro, paper = _loop_errors("gyro", gamma_deg, 0), _loop_errors("paper", gamma_deg, 0)
     assert np.max(gyro[:, 0]) < 0.01 and np.max(gyro[:, -1]) < 0.1
     assert np.all(np.median(gyro, axis=0) < 0.1 * np.median(paper, axis=0))
+
+
+TILTED_HELICES = {
+    "loop_with_yaw_rate": SteadyBodyMotion(),
+    "banked_loop": SteadyBodyMotion(omega_body_radps=(0.0, 0.3 * math.cos(0.17),
+                                                      0.3 * math.sin(0.17))),
+    "loop_with_sideslip": SteadyBodyMotion(omega_body_radps=(0.0, 0.3, 0.0),
+                                           vel_body_mps=(118.0, 20.8, 6.2)),  # beta 10 deg
+}
+
+
+@pytest.mark.parametrize("mode", ["paper", "gyro"])
+@pytest.mark.parametrize("flight", TILTED_HELICES.values(), ids=TILTED_HELICES.keys())
+def test_a_steady_helix_about_a_tilted_axis_is_predicted_on_it(mode: str,
+                                                               flight: SteadyBodyMotion) -> None:
+    """Steady in body axes about an axis neither vertical nor horizontal: once the steady
+    average is established (half a second), within 1e-4 of the distance flown. Gyro mode
+    gave such flight to its transient turn about the vertical, which invented a turn
+    from the nose's heading rate: 6 to 11 % of the distance off at 5 s in the median."""
+    p = Pipeline(_params(flight, mode, horizons_s=(1.0, 2.0, 3.0, 5.0)))
+    outs = [o for o in _run(p, samples(flight, 59.0, 3.0)) if o.status is Status.OK]
+    steady = [o for o in outs if o.t0_us >= outs[0].t0_us + 500_000]
+    assert len(steady) >= 30
+    for o in steady:
+        t = o.t0_us * 1e-6 + o.horizons_s
+        err = np.linalg.norm(o.pred_ned_m - flight.position(t), axis=1)
+        assert np.max(err / (flight.speed_mps * o.horizons_s)) < 1e-4, err
 
 
 def test_status_is_settling_then_ok_at_the_output_rate() -> None:

@@ -147,6 +147,64 @@ class SteadyPushOver:
     specific_force = SteadyTurn.specific_force
 
 
+@dataclass(frozen=True)
+class SteadyBodyMotion:
+    """Any motion steady in body axes: constant body rates ``omega_body_radps`` and a
+    constant velocity in body axes ``vel_body_mps``, from the attitude ``euler0_rad`` at
+    ``t_ref_s``. The c.g. flies a helix about the rotation axis (a loop with a yaw rate
+    or a bank: a helix whose axis is neither vertical nor horizontal); with gravity no
+    aircraft holds one for long, but every term of the pipeline sees steady inputs.
+    Same interface as ``SteadyTurn``."""
+
+    omega_body_radps: tuple[float, float, float] = (0.0, 0.3, 0.03)
+    vel_body_mps: tuple[float, float, float] = (119.8, 0.0, 6.3)  # alpha 3 deg
+    euler0_rad: tuple[float, float, float] = (0.0, 0.0, 0.3)
+    imu_offset_body_m: tuple[float, float, float] = (3.0, 0.0, 0.0)
+    pos0_ned_m: tuple[float, float, float] = (0.0, 0.0, -1000.0)
+    t_ref_s: float = 59.0
+
+    @property
+    def speed_mps(self) -> float:
+        return float(np.linalg.norm(self.vel_body_mps))
+
+    def _exp(self, t_s, integral: bool = False) -> np.ndarray:
+        """exp(tau [w]x) (N, 3, 3), or its integral from 0 to tau, tau = t - t_ref."""
+        tau = np.asarray(t_s, dtype=float) - self.t_ref_s
+        w = np.asarray(self.omega_body_radps)
+        th = float(np.linalg.norm(w))
+        K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]]) / th
+        x = th * tau
+        if integral:
+            a, b, c = tau, (1.0 - np.cos(x)) / th, (x - np.sin(x)) / th
+        else:
+            a, b, c = np.ones_like(tau), np.sin(x), 1.0 - np.cos(x)
+        return (a[:, None, None] * np.eye(3) + b[:, None, None] * K
+                + c[:, None, None] * (K @ K))
+
+    def _R(self, t_s) -> np.ndarray:
+        return R_ned_from_body(np.asarray(self.euler0_rad)) @ self._exp(t_s)
+
+    def position(self, t_s: np.ndarray) -> np.ndarray:
+        R0 = R_ned_from_body(np.asarray(self.euler0_rad))
+        return (np.asarray(self.pos0_ned_m)
+                + (R0 @ self._exp(t_s, integral=True)) @ np.asarray(self.vel_body_mps))
+
+    def velocity(self, t_s: np.ndarray) -> np.ndarray:
+        return self._R(t_s) @ np.asarray(self.vel_body_mps)
+
+    def acceleration(self, t_s: np.ndarray) -> np.ndarray:
+        return self._R(t_s) @ np.cross(self.omega_body_radps, self.vel_body_mps)
+
+    def euler(self, t_s: np.ndarray) -> np.ndarray:
+        return euler_from_R_ned_from_body(self._R(t_s))
+
+    def gyro(self, t_s: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(np.asarray(self.omega_body_radps, dtype=float),
+                               (np.size(t_s), 3)).copy()
+
+    specific_force = SteadyTurn.specific_force
+
+
 def samples(turn: SteadyTurn, t_start_s: float, duration_s: float, imu_rate_hz: float = 200.0,
             state_rate_hz: float = 50.0) -> list:
     """Interleaved samples in time order: ('imu'|'att'|'pos', sample). State messages come
@@ -182,7 +240,8 @@ def feed(pipeline, stream, skip=lambda kind, s: False) -> list:
     return out
 
 
-@pytest.mark.parametrize("flight", [SteadyTurn(), SteadyPushOver()], ids=["turn", "push_over"])
+@pytest.mark.parametrize("flight", [SteadyTurn(), SteadyPushOver(), SteadyBodyMotion()],
+                         ids=["turn", "push_over", "tilted_helix"])
 def test_generator_velocity_and_acceleration_are_derivatives_of_the_position(flight) -> None:
     t = np.linspace(55.0, 65.0, 11)
     h = 1e-4
@@ -192,8 +251,9 @@ def test_generator_velocity_and_acceleration_are_derivatives_of_the_position(fli
     assert np.max(np.abs(dv - flight.acceleration(t))) < 1e-6
 
 
-def test_push_over_body_rates_match_the_attitude_rotation() -> None:
-    flight = SteadyPushOver()
+@pytest.mark.parametrize("flight", [SteadyPushOver(), SteadyBodyMotion()],
+                         ids=["push_over", "tilted_helix"])
+def test_body_rates_of_the_push_over_and_the_tilted_helix_match_the_attitude(flight) -> None:
     t = np.array([60.0, 63.0])
     h = 1e-5
     R0, Rp, Rm = (R_ned_from_body(flight.euler(t + d)) for d in (0.0, h, -h))

@@ -44,6 +44,11 @@ heading there, and its rates, from a_G over v_h^2 and from the gyros over cos th
 amplify the noise without bound. A loop, or the pull-through of a vertical dive, is a
 helix about a horizontal axis, which the Frenet helix describes at any attitude.
 
+The same helix is the far path of flight that is steady about a tilted axis (a loop
+with a yaw rate, a banked loop, a loop with sideslip), which the pipeline tells from a
+transient by an established steady average: the turn about the vertical would take
+the nose's heading rate there for a turn.
+
 ``GyroIntrinsics`` composes these for the pipeline: ``average`` once per output, then
 ``far_turns``, the settling path's turns with the steady weight (K_W times the
 vertical-axis weight of the averaged Frenet helix) that blends the steady model
