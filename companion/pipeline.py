@@ -40,10 +40,10 @@ Intrinsic variables, ``PredictionParams.intrinsics``:
     lag: a pull-up the attitude has stopped fades, a push-over it keeps flying is
     kept), from the averages with weight K_W times exp(-(tilt/AXIS_TILT_RAD)^2)
     of the averaged Frenet helix axis' tilt from the vertical. Steady flight about a
-    tilted axis (a loop, a banked loop; K_W times the rest, once the average spans
-    ESTABLISHED_OUTPUTS outputs) is the averaged Frenet helix itself (Eq. 5). The rest,
-    the transients: the settling turn from the instantaneous values plus the
-    heading-rate trend. Within 30 degrees of a vertical path or attitude the settling
+    tilted axis (a loop, a banked loop: beyond TILTED_FROM_RAD; K_W times the rest, once
+    the average spans ESTABLISHED_OUTPUTS outputs) is the averaged Frenet helix itself
+    (Eq. 5). The rest, the transients: the settling turn from the instantaneous values
+    plus the heading-rate trend. Within 30 degrees of a vertical path or attitude the settling
     turns give way to the averaged Frenet helix, which has no vertical axis to lose
     (``intrinsics.settling_weight``). Near (transients): the series,
     its weight (1 - K_W) fading as 1/(1 + (h/SERIES_HORIZON_S)^4) with the horizon: a
@@ -109,10 +109,13 @@ from companion.prediction.blend import blend_weight
 from companion.prediction.cones import cone_edges
 from companion.prediction.helix import helix_frenet, helix_frenet_tangent
 from companion.prediction.intrinsics import (
+    AXIS_TILT_RAD,
+    TILTED_FROM_RAD,
     GyroIntrinsics,
     SplitTurns,
+    helix_axis_tilt_rad,
     settling_weight,
-    vertical_axis_weight,
+    tilted_axis_weight,
 )
 from companion.prediction.series import (
     series_frenet,
@@ -644,16 +647,18 @@ class Pipeline:
             # turn's integral (the live output step); the GPWS grid in _rest_fields.
             s_near = [speed * x for x in self._h_list]
             ser_d, ser_t = series_ned_floats(k1, k2, dk1, s_near, fs.t, fs.n, fs.b)
-            vaw = 1.0
+            tilt = 0.0
             if fh.status is FrenetStatus.OK:
-                vaw = vertical_axis_weight(fh.t, fh.b, k1h, k2h)
+                tilt = helix_axis_tilt_rad(fh.t, fh.b, k1h, k2h)
             # steady (K_W) about a vertical axis: the steady settling turn; steady about a
             # tilted axis, once the average is established: the averaged Frenet helix;
             # the rest (transients): the transient settling turn
-            n_avg = self._gyro.average.count
-            est = min(1.0, (n_avg - 1) / (ESTABLISHED_OUTPUTS - 1))
+            vaw = math.exp(-((tilt / AXIS_TILT_RAD) ** 2))
             w_steady = kw * vaw
-            w_tilted = kw * (1.0 - vaw) * est
+            w_tilted = 0.0
+            if tilt > TILTED_FROM_RAD:
+                est = min(1.0, (self._gyro.average.count - 1) / (ESTABLISHED_OUTPUTS - 1))
+                w_tilted = kw * (1.0 - vaw) * est * tilted_axis_weight(tilt)
             w_settle = 1.0 - w_tilted
             wf = w_steady / w_settle if w_settle > 0.0 else 1.0
             turns, weights = self._gyro.far_turns(v, speed, roll, pitch, yaw, a_avg_n,

@@ -17,11 +17,13 @@ from companion.prediction.intrinsics import (
     SteadyAverage,
     carried_path_rates,
     heading_rate_trend,
+    helix_axis_tilt_rad,
     path_rates,
     settling_path,
     settling_turn,
     settling_weight,
     significant,
+    tilted_axis_weight,
     vertical_axis_weight,
 )
 
@@ -291,6 +293,19 @@ def test_settling_weight_gives_way_to_the_helix_near_a_vertical_path_or_attitude
     inside = [w(g) for g in np.linspace(60.5, 84.5, 25)]
     assert all(1.0 > a > b > 0.0 for a, b in itertools.pairwise(inside))
     assert w(70.0, 80.0) == w(80.0) and w(-70.0, -80.0) == w(80.0)
+
+
+def test_a_tilted_axis_is_one_well_away_from_a_steady_turns_noise() -> None:
+    """A steady turn's axis, vertical but for its noise, is not tilted at all (so steady
+    turns never pay for the helix); a loop's, horizontal, fully."""
+    t, b = (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)  # level flight, turning right: axis down
+    for tilt, want in ((0.0, 0.0), (0.19, 0.0), (0.5, 1.0), (math.pi / 2, 1.0)):
+        k1, k2 = 2e-3 * math.cos(tilt), 2e-3 * math.sin(tilt)
+        assert helix_axis_tilt_rad(t, b, k1, k2) == pytest.approx(tilt, abs=1e-12)
+        assert tilted_axis_weight(helix_axis_tilt_rad(t, b, k1, k2)) == want
+    between = [tilted_axis_weight(x) for x in np.linspace(0.21, 0.49, 15)]
+    assert all(0.0 < a < b < 1.0 for a, b in itertools.pairwise(between))
+    assert helix_axis_tilt_rad(t, b, 0.0, 0.0) == 0.0
 
 
 def test_far_turns_are_the_same_for_either_euler_triple_of_the_attitude() -> None:

@@ -71,6 +71,8 @@ from companion.prediction.helix import SMALL_N
 STEADY_ALPHA_MIN = 0.1  # steady averages span up to 1/0.1 outputs
 TRANSIENT_SIGMAS = 4.5  # a jump beyond this many noise sigmas ends the steady average
 AXIS_TILT_RAD = 0.1  # helix axes tilted this far from the vertical weigh e^-1
+TILTED_FROM_RAD = 0.2  # steady flight about an axis tilted beyond this is a tilted helix,
+TILTED_FULL_RAD = 0.5  # fully beyond this (tilted_axis_weight)
 PATH_LAG_S = 1.0  # the path's rates converge to the body's with this time constant
 TREND_S = 0.5  # the heading-rate trend of a transient is carried this long
 SIGNIFICANCE_SIGMAS = 2.0  # corrections below ~this many noise sigmas are shrunk away
@@ -418,19 +420,35 @@ def settling_weight(vel_ned_mps, speed_mps: float, pitch_rad: float) -> float:
     return x * x * (3.0 - 2.0 * x)
 
 
-def vertical_axis_weight(t, b, k1_per_m: float, k2_per_m: float,
-                         tilt_rad: float = AXIS_TILT_RAD) -> float:
-    """exp(-(tilt/tilt_rad)^2), tilt the angle between the helix axis (the Darboux vector
-    k2 t + k1 b, NED) and the vertical: 1 for a steady turn, small for a helix a transient
-    has tilted."""
+def helix_axis_tilt_rad(t, b, k1_per_m: float, k2_per_m: float) -> float:
+    """The angle between the helix axis (the Darboux vector k2 t + k1 b, NED) and the
+    vertical, 0 .. pi/2 (0 without an axis: k1 = k2 = 0)."""
     a0 = k2_per_m * t[0] + k1_per_m * b[0]
     a1 = k2_per_m * t[1] + k1_per_m * b[1]
     a2 = k2_per_m * t[2] + k1_per_m * b[2]
     norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     if norm == 0.0:
+        return 0.0
+    return math.acos(min(1.0, abs(a2) / norm))
+
+
+def vertical_axis_weight(t, b, k1_per_m: float, k2_per_m: float,
+                         tilt_rad: float = AXIS_TILT_RAD) -> float:
+    """exp(-(tilt/tilt_rad)^2) of ``helix_axis_tilt_rad``: 1 for a steady turn, small for
+    a helix a transient has tilted."""
+    return math.exp(-((helix_axis_tilt_rad(t, b, k1_per_m, k2_per_m) / tilt_rad) ** 2))
+
+
+def tilted_axis_weight(tilt_rad: float) -> float:
+    """How far a helix axis ``tilt_rad`` from the vertical is a tilted one (a loop, a
+    banked loop): 0 up to ``TILTED_FROM_RAD`` (a steady turn's axis with its noise), 1
+    beyond ``TILTED_FULL_RAD``, a smoothstep between."""
+    if tilt_rad <= TILTED_FROM_RAD:
+        return 0.0
+    if tilt_rad >= TILTED_FULL_RAD:
         return 1.0
-    tilt = math.acos(min(1.0, abs(a2) / norm))
-    return math.exp(-((tilt / tilt_rad) ** 2))
+    x = (tilt_rad - TILTED_FROM_RAD) / (TILTED_FULL_RAD - TILTED_FROM_RAD)
+    return x * x * (3.0 - 2.0 * x)
 
 
 class SteadyAverage:
