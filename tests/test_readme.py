@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_ci_runs_the_readme_test_command() -> None:
     readme = (ROOT / "README.md").read_text()
     ci = (ROOT / ".ci" / "run").read_text()
-    command = "python -m pytest -q"
+    command = "python -m pytest -q -n 2 --dist loadfile"
     assert command in readme.split("## ")[0], "README's opening must hold the test command"
     assert f"\n{command}\n" in ci
 
