@@ -40,10 +40,10 @@ Intrinsic variables, ``PredictionParams.intrinsics``:
     lag: a pull-up the attitude has stopped fades, a push-over it keeps flying is
     kept), from the averages with weight K_W times exp(-(tilt/AXIS_TILT_RAD)^2)
     of the averaged Frenet helix axis' tilt from the vertical. Steady flight about a
-    tilted axis (a loop, a banked loop: beyond TILTED_FROM_RAD; K_W times the rest, once
-    the average spans ESTABLISHED_OUTPUTS outputs) is the averaged Frenet helix itself
-    (Eq. 5). The rest, the transients: the settling turn from the instantaneous values
-    plus the heading-rate trend. Within 30 degrees of a vertical path or attitude the settling
+    tilted axis (a loop, a banked loop) is the averaged Frenet helix itself (Eq. 5),
+    once the steady average is established (``GyroIntrinsics.far_weights``). The rest,
+    the transients: the settling turn from the instantaneous values plus the
+    heading-rate trend. Within 30 degrees of a vertical path or attitude the settling
     turns give way to the averaged Frenet helix, which has no vertical axis to lose
     (``intrinsics.settling_weight``). Near (transients): the series,
     its weight (1 - K_W) fading as 1/(1 + (h/SERIES_HORIZON_S)^4) with the horizon: a
@@ -109,13 +109,10 @@ from companion.prediction.blend import blend_weight
 from companion.prediction.cones import cone_edges
 from companion.prediction.helix import helix_frenet, helix_frenet_tangent
 from companion.prediction.intrinsics import (
-    AXIS_TILT_RAD,
-    TILTED_FROM_RAD,
     GyroIntrinsics,
     SplitTurns,
     helix_axis_tilt_rad,
     settling_weight,
-    tilted_axis_weight,
 )
 from companion.prediction.series import (
     series_frenet,
@@ -139,8 +136,6 @@ MAX_FILLED_SAMPLES = 3  # missing IMU samples bridged without restarting the smo
 EDGES_PER_CONE = 4
 SERIES_HORIZON_S = 1.6  # gyro mode: the series' weight halves at this horizon
 STRAIGHT_EXIT_FACTOR = 2.0  # straight flight ends above this times straight_accel_mps2,
-ESTABLISHED_OUTPUTS = 10  # gyro mode: a steady average spanning this many outputs is
-# established (a tilted helix axis is then steady flight, not the start of a transient)
 STRAIGHT_EXIT_SIGMAS = 3.7  # or this many sigmas of a_n's noise (Rayleigh: 1e-3 beyond)
 
 
@@ -650,17 +645,7 @@ class Pipeline:
             tilt = 0.0
             if fh.status is FrenetStatus.OK:
                 tilt = helix_axis_tilt_rad(fh.t, fh.b, k1h, k2h)
-            # steady (K_W) about a vertical axis: the steady settling turn; steady about a
-            # tilted axis, once the average is established: the averaged Frenet helix;
-            # the rest (transients): the transient settling turn
-            vaw = math.exp(-((tilt / AXIS_TILT_RAD) ** 2))
-            w_steady = kw * vaw
-            w_tilted = 0.0
-            if tilt > TILTED_FROM_RAD:
-                est = min(1.0, (self._gyro.average.count - 1) / (ESTABLISHED_OUTPUTS - 1))
-                w_tilted = kw * (1.0 - vaw) * est * tilted_axis_weight(tilt)
-            w_settle = 1.0 - w_tilted
-            wf = w_steady / w_settle if w_settle > 0.0 else 1.0
+            wf, w_settle = self._gyro.far_weights(kw, tilt)
             turns, weights = self._gyro.far_turns(v, speed, roll, pitch, yaw, a_avg_n,
                                                   w_avg_n, a_n, w, dw, psi_dot, wf)
             far_d, far_t = self._turns.near(v, turns, weights).tolist()

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from companion.geometry.rotations import (
     R_ned_from_body,
@@ -133,12 +134,7 @@ def test_interpolation_through_the_vertical_stays_on_the_attitude_path(zenith: b
 
 def _expm_body(omega_dt: np.ndarray) -> np.ndarray:
     """The rotation of a body turning by the rotation vector ``omega_dt`` (body axes)."""
-    angle = float(np.linalg.norm(omega_dt))
-    if angle == 0.0:
-        return np.eye(3)
-    k = omega_dt / angle
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
+    return Rotation.from_rotvec(omega_dt).as_matrix()
 
 
 @pytest.mark.parametrize("near_vertical", [False, True])

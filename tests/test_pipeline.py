@@ -89,10 +89,7 @@ def _loop_errors(mode: str, gamma_deg: float, noise_seed: int | None = None) -> 
     flight = SteadyPushOver(path_rate_radps=0.3, gamma0_rad=math.radians(gamma_deg))
     stream = samples(flight, 59.0, 3.0)
     if noise_seed is not None:
-        rng = np.random.default_rng(noise_seed)
-        stream = [(k, ImuSample(s.time_us, s.accel_body_mps2 + rng.normal(0.0, 0.0981, 3),
-                                s.gyro_body_radps + rng.normal(0.0, 0.001745, 3)))
-                  if k == "imu" else (k, s) for k, s in stream]
+        stream = _noisy(stream, noise_seed)
     p = Pipeline(_params(flight, mode, horizons_s=(1.0, 2.0, 3.0, 5.0)))
     outs = [o for o in _run(p, stream) if o.status is Status.OK]
     assert len(outs) >= 50

@@ -50,9 +50,10 @@ transient by an established steady average: the turn about the vertical would ta
 the nose's heading rate there for a turn.
 
 ``GyroIntrinsics`` composes these for the pipeline: ``average`` once per output, then
-``far_turns``, the settling path's turns with the steady weight (K_W times the
-vertical-axis weight of the averaged Frenet helix) that blends the steady model
-(averages) with the transient one (instantaneous values with the trend).
+``far_weights``, the shares of the far path's three models (steady settling turn,
+transient settling turn, averaged Frenet helix), then ``far_turns``, the settling
+path's turns with the steady weight that blends the steady model (averages) with the
+transient one (instantaneous values with the trend).
 
 Units SI; NED vectors (north, east, down); heading chi = atan2(v_e, v_n), flight-path
 angle gamma = atan2(-v_d, |v_h|) (positive climbing).
@@ -72,7 +73,9 @@ STEADY_ALPHA_MIN = 0.1  # steady averages span up to 1/0.1 outputs
 TRANSIENT_SIGMAS = 4.5  # a jump beyond this many noise sigmas ends the steady average
 AXIS_TILT_RAD = 0.1  # helix axes tilted this far from the vertical weigh e^-1
 TILTED_FROM_RAD = 0.2  # steady flight about an axis tilted beyond this is a tilted helix,
-TILTED_FULL_RAD = 0.5  # fully beyond this (tilted_axis_weight)
+TILTED_FULL_RAD = 0.5  # fully beyond this (tilted_axis_weight),
+ESTABLISHED_OUTPUTS = 10  # once the steady average spans this many outputs (not the start
+# of a transient)
 PATH_LAG_S = 1.0  # the path's rates converge to the body's with this time constant
 TREND_S = 0.5  # the heading-rate trend of a transient is carried this long
 SIGNIFICANCE_SIGMAS = 2.0  # corrections below ~this many noise sigmas are shrunk away
@@ -436,7 +439,11 @@ def vertical_axis_weight(t, b, k1_per_m: float, k2_per_m: float,
                          tilt_rad: float = AXIS_TILT_RAD) -> float:
     """exp(-(tilt/tilt_rad)^2) of ``helix_axis_tilt_rad``: 1 for a steady turn, small for
     a helix a transient has tilted."""
-    return math.exp(-((helix_axis_tilt_rad(t, b, k1_per_m, k2_per_m) / tilt_rad) ** 2))
+    return _vertical_weight(helix_axis_tilt_rad(t, b, k1_per_m, k2_per_m), tilt_rad)
+
+
+def _vertical_weight(tilt_rad: float, scale_rad: float = AXIS_TILT_RAD) -> float:
+    return math.exp(-((tilt_rad / scale_rad) ** 2))
 
 
 def tilted_axis_weight(tilt_rad: float) -> float:
@@ -540,6 +547,25 @@ class GyroIntrinsics:
 
     def reset(self) -> None:
         self.average.reset()
+
+    def far_weights(self, kw: float, tilt_rad: float) -> tuple[float, float]:
+        """How the far path divides among its three models, from the blend weight K_W and
+        the averaged Frenet helix axis' ``tilt_rad`` from the vertical: (the steady
+        model's share of the settling turns, the settling turns' share of the far path;
+        the rest is the averaged Frenet helix).
+
+        Steady (K_W) about a vertical axis (``vertical_axis_weight``): the steady settling
+        turn. Steady about a tilted axis (``tilted_axis_weight``), once the average spans
+        ``ESTABLISHED_OUTPUTS`` outputs: the helix itself, as a loop with a yaw rate, a
+        banked loop or a loop with sideslip is. The rest, transients (a roll-in restarts
+        the average all through it): the transient settling turn."""
+        vaw = _vertical_weight(tilt_rad)
+        w_tilted = 0.0
+        if tilt_rad > TILTED_FROM_RAD:
+            est = min(1.0, (self.average.count - 1) / (ESTABLISHED_OUTPUTS - 1))
+            w_tilted = kw * (1.0 - vaw) * est * tilted_axis_weight(tilt_rad)
+        w_settle = 1.0 - w_tilted
+        return (kw * vaw / w_settle if w_settle > 0.0 else 1.0), w_settle
 
     def _lead_sigma(self, speed_mps: float) -> float:
         """The noise scale of a body rate's lead over a path rate: the gyro's and the
