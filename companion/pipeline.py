@@ -127,6 +127,7 @@ from companion.prediction.series import (
     series_frenet,
     series_frenet_tangent,
     series_ned_floats,
+    series_ned_on_grid,
 )
 from companion.samples import (
     Alert,
@@ -341,6 +342,9 @@ class Pipeline:
         # gyro mode: the series' weight per horizon, 1/(1 + (h/SERIES_HORIZON_S)^4)
         self._series_fade = (1.0 / (1.0 + (hx / SERIES_HORIZON_S) ** 4))[:, None]
         self._fade_near = self._series_fade[:nh, 0].tolist()
+        if self._path_t is not None:  # the GPWS grid's fade and powers h, h^2, h^3
+            self._far_fade = self._series_fade[nh:, 0].copy()
+            self._path_powers = self._path_t ** np.arange(1, 4)[:, None]
         self._h_list = h.tolist()
         self._h_col = h[:, None]
         self._half_h2 = 0.5 * self._h_col * self._h_col
@@ -831,17 +835,17 @@ class Pipeline:
                 # the blend on the GPWS grid: the settling turn's rest, and the series
                 # weighted (1 - K_W) fade(h)
                 k1, k2, dk1, arc, speed, fs, sw, steady = rest.far_series
-                F = np.array((fs.t, fs.n, fs.b))
-                path = self._turns.far()[0]
+                path = self._turns.far(tangents=False)[0]
                 if sw < 1.0:
                     k1h, k2h, flat, _, fh = rest.avg_helix
                     path = _toward_helix(sw, path, None, k1h, k2h, flat, fh,
                                          speed * self._path_t, speed)[0]
-                path *= speed
-                path *= 1.0 - (1.0 - kw) * self._series_fade[nh:]
-                ser = series_frenet(k1, k2, dk1, arc_length_m(arc, self._path_t)) @ F
-                ser *= (1.0 - kw) * self._series_fade[nh:]
-                path += ser
+                w_ser = self._far_fade * (1.0 - kw)
+                scale = np.multiply(w_ser, -speed)
+                scale += speed
+                path *= scale[:, None]
+                path += series_ned_on_grid(k1, k2, dk1, arc, (fs.t, fs.n, fs.b),
+                                           self._path_powers, w_ser)
             else:
                 path = rest.path_ned_m.copy()
                 steady = kw

@@ -207,6 +207,24 @@ def test_series_in_floats_is_both_series_functions_rotated_into_the_frame() -> N
     np.testing.assert_allclose(np.reshape(tan, (5, 3)), ref_tan, rtol=0, atol=1e-15)
 
 
+def test_series_on_a_long_grid_is_the_series_along_the_arc_length_rotated_and_weighted() -> None:
+    from companion.prediction.series import arc_length_m, series_ned_on_grid
+
+    h = 0.25 * np.arange(89)  # the ground-proximity grid: 0 to 22 s
+    arc = (240.0, 2.5, -0.4)
+    c, d = math.cos(0.7), math.sin(0.7)
+    t, n, b = (c, d, 0.0), (-d * 0.8, c * 0.8, 0.6), (d * 0.6, -c * 0.6, 0.8)
+    F = np.array((t, n, b))
+    weight = 1.0 / (1.0 + (h / 3.0) ** 4)
+    ref = series_frenet(2e-3, -4e-4, 1.5e-6, arc_length_m(arc, h)) @ F
+    powers = h ** np.arange(1, 4)[:, None]
+    scale = np.abs(ref).max()
+    got = series_ned_on_grid(2e-3, -4e-4, 1.5e-6, arc, (t, n, b), powers)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-14 * scale)
+    got = series_ned_on_grid(2e-3, -4e-4, 1.5e-6, arc, (t, n, b), powers, weight)
+    np.testing.assert_allclose(got, ref * weight[:, None], rtol=0, atol=1e-14 * scale)
+
+
 def test_the_arc_length_is_v_h_at_constant_speed() -> None:
     """No tangential acceleration, and the agility of a constant speed (A . t =
     -k1^2 V^3): s(h) = V h, Eq. 6 at s = V h as before."""

@@ -81,6 +81,24 @@ def test_settling_turn_matches_a_dense_integration_of_its_model(cp, gp, cb, cbd,
     assert np.max(np.linalg.norm(d - ref, axis=1) / s) < tol
 
 
+def test_a_split_path_whose_far_rows_start_at_zero_is_the_one_pass_path() -> None:
+    """The pipeline's split: the output horizons first, then the ground-proximity grid
+    from 0 s, most of whose rows lie among the near columns."""
+    vel = np.array([110.0, -40.0, -8.0])
+    hz = np.concatenate([[1.0, 2.0, 3.0, 4.0, 5.0], 0.25 * np.arange(41)])
+    grid = HorizonGrid(hz)
+    split = SplitTurns(grid, 5)
+    turns = ((0.2, 0.004, 0.25, 0.0, 0.5, 0.0), (-0.05, -0.01, 0.1, 0.03, 0.3, -0.02))
+    for weights in ((0.3, 0.7), (1.0, 0.0)):
+        d, t = settling_path(grid, vel, turns, weights)
+        split.near(vel, turns, weights)
+        df, tf = split.far()
+        s = np.linalg.norm(vel) * np.maximum(hz[5:], 1.0)[:, None]
+        np.testing.assert_allclose(df * np.linalg.norm(vel) / s, d[5:] / s, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(tf, t[5:], rtol=0, atol=1e-15)
+    assert np.all(df[0] == 0.0)  # the row at 0 s
+
+
 def test_a_split_path_and_a_blend_of_two_turns_agree_with_their_parts() -> None:
     """SplitTurns (near horizons, then the rest) gives the one-pass path; the blend of
     two turns is the weighted sum of each alone (the integral is linear)."""
@@ -95,7 +113,15 @@ def test_a_split_path_and_a_blend_of_two_turns_agree_with_their_parts() -> None:
                             (0.6, 0.4))):
         d, t = settling_path(grid, vel, turns, weights)
         dn, tn = split.near(vel, turns, weights).copy()
+        df_only = None
+        if len(turns) == 2:  # (a second near(): far() belongs to the latest one)
+            split.near(vel, turns, weights)
+            df_only = split.far(tangents=False)
+            split.near(vel, turns, weights)
         df, tf = split.far()
+        if df_only is not None:
+            assert df_only.shape == (1, *df.shape)
+            np.testing.assert_array_equal(df_only[0], df)
         speed = np.linalg.norm(vel)
         np.testing.assert_allclose(np.concatenate([dn, df]) * speed / s, d / s, rtol=0,
                                    atol=1e-13)

@@ -642,8 +642,11 @@ class SplitTurns:
     near columns (one matmul), their cos and sin, each turn's unit tangents, then one
     matmul with the precomputed (Simpson weights | horizon selection) matrix gives every
     turn's displacements and tangents at once, blended afterwards (the integral is
-    linear). The scratch is shared: results are valid until the next call, and ``far()``
-    belongs to the latest ``near()`` only."""
+    linear). ``far()`` runs at every output with the ground-proximity check: it takes the
+    near columns' tangents from that scratch, computes the other columns the same way,
+    blends the tangents and integrates them panel by panel (a cumulative sum: the far
+    horizons are many, and one panel apart). The scratch is shared: results are valid
+    until the next call, and ``far()`` belongs to the latest ``near()`` only."""
 
     def __init__(self, grid: HorizonGrid, n_near: int) -> None:
         if not 1 <= n_near <= grid.index.size:
@@ -661,6 +664,17 @@ class SplitTurns:
         self._integrate[:, :n] = grid.weights[:n, :cut].T
         self._integrate[grid.index[:n], n + np.arange(n)] = 1.0
         self._scratch = {k: _NearScratch(k, cut, n) for k in (1, 2)}
+        g = grid.tau_s.size
+        self._far_basis = np.ascontiguousarray(grid.basis[:, cut:])
+        self._far_basis5 = np.vstack((self._far_basis, np.zeros(g - cut)))
+        self._far_scratch = {k: _FarScratch(k, g - cut) for k in (1, 2)}
+        self._tan = np.empty((3, g))  # the blended tangents on the whole grid
+        # Simpson panel sums of those: sixth of each panel's width, and each far horizon's
+        # panel end (column 0 of the cumulative sum is tau = 0)
+        self._sixth = np.diff(grid.tau_s[::2]) / 6.0
+        self._panels = np.zeros((3, self._sixth.size + 1))
+        self._far_index = grid.index[n:].copy()
+        self._far_panel = self._far_index // 2
 
     def near(self, vel_ned_mps, turns, weights) -> np.ndarray:
         """Rows [0, n_near) of ``settling_path``: (2, n_near, 3), [0] displacements
@@ -698,16 +712,70 @@ class SplitTurns:
             np.matmul(sc.wk, sc.rows3, out=sc.blend)
         return sc.out
 
-    def far(self) -> np.ndarray:
+    def far(self, tangents: bool = True) -> np.ndarray:
         """Rows [n_near, H) of the last ``near()``'s path, as ``near`` gives them
-        (displacements divided by |V|), a new array."""
+        (displacements divided by |V|), a new array; without ``tangents`` only [0], the
+        displacements, (1, H - n_near, 3)."""
         p, self._path = self._path, None
         if p is None:
             raise ValueError("far: no near() to continue")
-        g = self.grid.tau_s.size
-        if p.result is None:
-            p.columns(0, g)
-        return p.rows(self.n_near, self.grid.index.size, g, per_speed=True)
+        if p.result is not None:
+            out = p.rows(self.n_near, self.grid.index.size, 0, per_speed=True)
+            return out if tangents else out[:1]
+        k, cut, tan = p.k, self.cut, self._tan
+        near_tan = self._scratch[k].tan_rows.reshape(3, k, cut)
+        sc = self._far_scratch[k]
+        rows, trends = p.coef_rows, p.trends
+        if trends:  # as in near()
+            i, ta, ts = trends[0]
+            rows = [(*r, 0.0) for r in rows]
+            c0, c1, c2, c3, _ = rows[i]
+            rows[i] = (c0, c1 + ta * ts, c2, c3, ta * ts * ts)
+            e = self._far_basis5[4]
+            np.multiply(self._far_basis[1], -1.0 / ts, out=e)
+            np.expm1(e, out=e)
+            np.matmul(np.array(rows), self._far_basis5, out=sc.ang)
+            for i, ta, ts in trends[1:]:
+                tf = self.grid.trend_factor(ts, cut)
+                tf *= ta
+                sc.ang[i] += tf
+        else:
+            np.matmul(np.array(rows), self._far_basis, out=sc.ang)
+        np.cos(sc.ang, out=sc.cos)
+        np.sin(sc.ang, out=sc.sin)
+        np.multiply(sc.cs_chi, sc.cos_gam, out=sc.tan_xy)
+        np.negative(sc.sin_gam, out=sc.tan_z)
+        if k == 1:
+            tan[:, :cut] = near_tan[:, 0]
+            tan[:, cut:] = sc.tan[:, 0]
+        else:
+            wk = self._scratch[2].wk  # near()'s weights
+            np.matmul(wk, near_tan, out=tan[:, :cut])
+            np.matmul(wk, sc.tan, out=tan[:, cut:])
+        panels = self._panels
+        body = panels[:, 1:]
+        np.multiply(tan[:, 1::2], 4.0, out=body)
+        body += tan[:, 0:-1:2]
+        body += tan[:, 2::2]
+        body *= self._sixth
+        np.add.accumulate(panels, axis=1, out=panels)
+        out = np.empty((2 if tangents else 1, self._far_index.size, 3))
+        out[0] = panels.T[self._far_panel]
+        if tangents:
+            out[1] = tan.T[self._far_index]
+        return out
+
+
+class _FarScratch:
+    """``SplitTurns.far``'s buffers for k turns on the grid columns beyond the near ones."""
+
+    def __init__(self, k: int, cols: int) -> None:
+        self.ang = np.empty((2 * k, cols))  # chi rows, then gamma rows
+        cs = np.empty((2, 2 * k, cols))  # cos, sin
+        self.cos, self.sin = cs[0], cs[1]
+        self.cs_chi, self.cos_gam, self.sin_gam = cs[:, :k], cs[0, k:], cs[1, k:]
+        self.tan = np.empty((3, k, cols))  # (x, y, z) rows per turn
+        self.tan_xy, self.tan_z = self.tan[:2], self.tan[2]
 
 
 class _NearScratch:

@@ -68,6 +68,36 @@ def series_frenet(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float, s_m: n
     return out
 
 
+def series_ned_on_grid(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float,
+                       arc_coefficients: tuple[float, float, float], frame,
+                       h_powers: np.ndarray, weight: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 6 along the arc length s(h) of ``arc_coefficients`` (``arc_length_m``), rotated
+    from the Frenet axes into the frame of the triad ``frame`` (rows t, n, b): (M, 3) at
+    the times whose powers h, h^2, h^3 are the rows of ``h_powers`` (3, M), each point
+    times ``weight`` (M,) when given.
+
+    ``series_frenet(k1, k2, dk1, arc_length_m(arc, h)) @ frame`` to rounding, as one
+    product [s, s^2, s^3]^T (C @ frame), C the powers' coefficients in x_F, y_F, z_F: a long
+    grid (the ground-proximity path) costs a few array operations, not one per term."""
+    k1, k2, dk1 = float(k1_per_m), float(k2_per_m), float(dk1_ds_per_m2)
+    (t0, t1, t2), (n0, n1, n2), (b0, b1, b2) = frame
+    hk1, c3x, c3y, c3z = 0.5 * k1, -k1 * k1 / 6.0, dk1 / 6.0, k1 * k2 / 6.0
+    # rows: s -> t; s^2 -> (k1/2) n; s^3 -> -(k1^2/6) t + (dk1/6) n + (k1 k2/6) b
+    rot = np.array(((t0, t1, t2),
+                    (hk1 * n0, hk1 * n1, hk1 * n2),
+                    (c3x * t0 + c3y * n0 + c3z * b0, c3x * t1 + c3y * n1 + c3z * b1,
+                     c3x * t2 + c3y * n2 + c3z * b2)))
+    c1, c2, c3 = arc_coefficients
+    powers = np.empty(h_powers.shape)  # s, s^2, s^3
+    s = powers[0]
+    np.matmul((float(c1), float(c2), float(c3)), h_powers, out=s)
+    np.multiply(s, s, out=powers[1])
+    np.multiply(powers[1], s, out=powers[2])
+    if weight is not None:
+        powers *= weight
+    return np.matmul(powers.T, rot)
+
+
 def series_frenet_tangent(k1_per_m: float, k2_per_m: float, dk1_ds_per_m2: float,
                           s_m: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """d/ds of Eq. 6: (1 - k1^2 s^2/2, k1 s + (dk1/ds) s^2/2, k1 k2 s^2/2)."""
