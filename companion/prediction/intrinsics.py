@@ -655,20 +655,15 @@ class SplitTurns:
         n = self.n_near = int(n_near)
         cut = self.cut = int(grid.index[:n].max()) + 1  # grid columns the near part needs
         self._path: _SettlingPath | None = None
-        self._basis = np.ascontiguousarray(grid.basis[:, :cut])
-        # with a fifth row for a trend of another span than TREND_S (see near)
-        self._basis5 = np.vstack((self._basis, np.zeros(cut)))
-        self._tau = self._basis[1].copy()
+        g = grid.tau_s.size
+        self._near_cols = _ColumnTangents(grid, 0, cut)
+        self._far_cols = _ColumnTangents(grid, cut, g)
         # (Simpson weights | one-hot horizon columns): displacements / |V| and tangents
         self._integrate = np.zeros((cut, 2 * n))
         self._integrate[:, :n] = grid.weights[:n, :cut].T
         self._integrate[grid.index[:n], n + np.arange(n)] = 1.0
-        self._scratch = {k: _NearScratch(k, cut, n) for k in (1, 2)}
-        g = grid.tau_s.size
-        self._far_basis = np.ascontiguousarray(grid.basis[:, cut:])
-        self._far_basis5 = np.vstack((self._far_basis, np.zeros(g - cut)))
-        self._far_scratch = {k: _FarScratch(k, g - cut) for k in (1, 2)}
-        self._tan = np.empty((3, g))  # the blended tangents on the whole grid
+        self._near_rows = {k: _NearRows(k, n) for k in (1, 2)}
+        self._tan = np.empty((3, g))  # far(): the blended tangents on the whole grid
         # Simpson panel sums of those: sixth of each panel's width, and each far horizon's
         # panel end (column 0 of the cumulative sum is tau = 0)
         self._sixth = np.diff(grid.tau_s[::2]) / 6.0
@@ -683,34 +678,13 @@ class SplitTurns:
         p = self._path = _SettlingPath(self.grid, vel_ned_mps, turns, weights)
         if p.result is not None:
             return p.rows(0, self.n_near, 0, per_speed=True)
-        sc = self._scratch[p.k]
-        rows, trends = p.coef_rows, p.trends
-        if trends:
-            # T_r (tau - T_r (1 - e^(-tau/T_r))) = T_r tau + T_r^2 expm1(-tau/T_r): the first
-            # part on the tau row, the second on a fifth basis row
-            i, ta, ts = trends[0]
-            rows = [(*r, 0.0) for r in rows]
-            c0, c1, c2, c3, _ = rows[i]
-            rows[i] = (c0, c1 + ta * ts, c2, c3, ta * ts * ts)
-            e = self._basis5[4]
-            np.multiply(self._tau, -1.0 / ts, out=e)
-            np.expm1(e, out=e)
-            np.matmul(np.array(rows), self._basis5, out=sc.ang)
-            for i, ta, ts in trends[1:]:
-                tf = self.grid.trend_factor(ts, 0, self.cut)
-                tf *= ta
-                sc.ang[i] += tf
-        else:
-            np.matmul(np.array(rows), self._basis, out=sc.ang)
-        np.cos(sc.ang, out=sc.cos)
-        np.sin(sc.ang, out=sc.sin)
-        np.multiply(sc.cs_chi, sc.cos_gam, out=sc.tan_xy)  # (cos chi, sin chi) cos gamma
-        np.negative(sc.sin_gam, out=sc.tan_z)
-        np.matmul(sc.tan_rows, self._integrate, out=sc.rows)  # (3 k, 2 n)
+        sc = self._near_cols.fill(p)
+        nr = self._near_rows[p.k]
+        np.matmul(sc.tan_rows, self._integrate, out=nr.rows)  # (3 k, 2 n)
         if p.k == 2:
-            sc.wk[:] = weights
-            np.matmul(sc.wk, sc.rows3, out=sc.blend)
-        return sc.out
+            nr.wk[:] = weights
+            np.matmul(nr.wk, nr.rows3, out=nr.blend)
+        return nr.out
 
     def far(self, tangents: bool = True) -> np.ndarray:
         """Rows [n_near, H) of the last ``near()``'s path, as ``near`` gives them
@@ -723,35 +697,15 @@ class SplitTurns:
             out = p.rows(self.n_near, self.grid.index.size, 0, per_speed=True)
             return out if tangents else out[:1]
         k, cut, tan = p.k, self.cut, self._tan
-        near_tan = self._scratch[k].tan_rows.reshape(3, k, cut)
-        sc = self._far_scratch[k]
-        rows, trends = p.coef_rows, p.trends
-        if trends:  # as in near()
-            i, ta, ts = trends[0]
-            rows = [(*r, 0.0) for r in rows]
-            c0, c1, c2, c3, _ = rows[i]
-            rows[i] = (c0, c1 + ta * ts, c2, c3, ta * ts * ts)
-            e = self._far_basis5[4]
-            np.multiply(self._far_basis[1], -1.0 / ts, out=e)
-            np.expm1(e, out=e)
-            np.matmul(np.array(rows), self._far_basis5, out=sc.ang)
-            for i, ta, ts in trends[1:]:
-                tf = self.grid.trend_factor(ts, cut)
-                tf *= ta
-                sc.ang[i] += tf
-        else:
-            np.matmul(np.array(rows), self._far_basis, out=sc.ang)
-        np.cos(sc.ang, out=sc.cos)
-        np.sin(sc.ang, out=sc.sin)
-        np.multiply(sc.cs_chi, sc.cos_gam, out=sc.tan_xy)
-        np.negative(sc.sin_gam, out=sc.tan_z)
+        near_tan = self._near_cols.scratch[k].tan
+        far_tan = self._far_cols.fill(p).tan
         if k == 1:
             tan[:, :cut] = near_tan[:, 0]
-            tan[:, cut:] = sc.tan[:, 0]
+            tan[:, cut:] = far_tan[:, 0]
         else:
-            wk = self._scratch[2].wk  # near()'s weights
+            wk = self._near_rows[2].wk  # near()'s weights
             np.matmul(wk, near_tan, out=tan[:, :cut])
-            np.matmul(wk, sc.tan, out=tan[:, cut:])
+            np.matmul(wk, far_tan, out=tan[:, cut:])
         panels = self._panels
         body = panels[:, 1:]
         np.multiply(tan[:, 1::2], 4.0, out=body)
@@ -766,8 +720,50 @@ class SplitTurns:
         return out
 
 
-class _FarScratch:
-    """``SplitTurns.far``'s buffers for k turns on the grid columns beyond the near ones."""
+class _ColumnTangents:
+    """The unit tangents of a ``_SettlingPath`` on grid columns [a, b): the basis there
+    (with a fifth row for a trend of another span than ``TREND_S``) and scratch per
+    number of turns."""
+
+    def __init__(self, grid: HorizonGrid, a: int, b: int) -> None:
+        self.grid, self.a, self.b = grid, a, b
+        self.basis = np.ascontiguousarray(grid.basis[:, a:b])
+        self.basis5 = np.vstack((self.basis, np.zeros(b - a)))
+        self.tau = self.basis[1].copy()
+        self.scratch = {k: _TangentScratch(k, b - a) for k in (1, 2)}
+
+    def fill(self, p: _SettlingPath) -> _TangentScratch:
+        """The angles, their cos and sin, and the unit tangents of ``p``: the scratch for
+        its number of turns, valid until the next call."""
+        sc = self.scratch[p.k]
+        rows, trends = p.coef_rows, p.trends
+        if trends:
+            # T_r (tau - T_r (1 - e^(-tau/T_r))) = T_r tau + T_r^2 expm1(-tau/T_r): the first
+            # part on the tau row, the second on the fifth basis row
+            i, ta, ts = trends[0]
+            rows = [(*r, 0.0) for r in rows]
+            c0, c1, c2, c3, _ = rows[i]
+            rows[i] = (c0, c1 + ta * ts, c2, c3, ta * ts * ts)
+            e = self.basis5[4]
+            np.multiply(self.tau, -1.0 / ts, out=e)
+            np.expm1(e, out=e)
+            np.matmul(np.array(rows), self.basis5, out=sc.ang)
+            for i, ta, ts in trends[1:]:
+                tf = self.grid.trend_factor(ts, self.a, self.b)
+                tf *= ta
+                sc.ang[i] += tf
+        else:
+            np.matmul(np.array(rows), self.basis, out=sc.ang)
+        np.cos(sc.ang, out=sc.cos)
+        np.sin(sc.ang, out=sc.sin)
+        np.multiply(sc.cs_chi, sc.cos_gam, out=sc.tan_xy)  # (cos chi, sin chi) cos gamma
+        np.negative(sc.sin_gam, out=sc.tan_z)
+        return sc
+
+
+class _TangentScratch:
+    """``_ColumnTangents``' buffers for k turns on its columns, with the views each step
+    writes through made once."""
 
     def __init__(self, k: int, cols: int) -> None:
         self.ang = np.empty((2 * k, cols))  # chi rows, then gamma rows
@@ -776,20 +772,14 @@ class _FarScratch:
         self.cs_chi, self.cos_gam, self.sin_gam = cs[:, :k], cs[0, k:], cs[1, k:]
         self.tan = np.empty((3, k, cols))  # (x, y, z) rows per turn
         self.tan_xy, self.tan_z = self.tan[:2], self.tan[2]
+        self.tan_rows = self.tan.reshape(3 * k, cols)
 
 
-class _NearScratch:
-    """``SplitTurns.near``'s buffers for k turns on ``cut`` columns and n horizons, with the
-    views each step writes through made once."""
+class _NearRows:
+    """``SplitTurns.near``'s results for k turns and n horizons, with the views it writes
+    through made once."""
 
-    def __init__(self, k: int, cut: int, n: int) -> None:
-        self.ang = np.empty((2 * k, cut))  # chi rows, then gamma rows
-        cs = np.empty((2, 2 * k, cut))  # cos, sin
-        self.cos, self.sin = cs[0], cs[1]
-        self.cs_chi, self.cos_gam, self.sin_gam = cs[:, :k], cs[0, k:], cs[1, k:]
-        tan = np.empty((3, k, cut))  # (x, y, z) rows per turn
-        self.tan_xy, self.tan_z = tan[:2], tan[2]
-        self.tan_rows = tan.reshape(3 * k, cut)
+    def __init__(self, k: int, n: int) -> None:
         self.rows = np.empty((3 * k, 2 * n))
         self.rows3 = self.rows.reshape(3, k, 2 * n)
         self.wk = np.empty(k)
