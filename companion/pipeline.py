@@ -805,7 +805,7 @@ class Pipeline:
         rest of the path (gyro mode: the settling path's GPWS columns, ``SplitTurns.far``)."""
         t0_us, pos0, vel, a_n, euler, R, kw, psi_dot, d_ned, d_ser = rest[:10]
         h, nh = self._horizons, self._nh
-        d_ned, d_ser = np.reshape(d_ned, (nh, 3)), np.reshape(d_ser, (nh, 3))
+        d_ned, d_ser = np.asarray(d_ned).reshape(nh, 3), np.asarray(d_ser).reshape(nh, 3)
         helix = rest.helix_ned_m
         if rest.avg_helix is not None:  # gyro mode: the averaged Frenet helix
             k1h, k2h, flat, s_near, fh = rest.avg_helix

@@ -224,8 +224,9 @@ def _fields(r) -> dict:
 
 
 def test_monitor_with_its_kept_time_grids_equals_fresh_assessments():
-    """Alternating path grids (the pipeline's and the reactive one-point grid) and a grid
-    changed in place: each call answers as a fresh ``assess_path`` on that grid."""
+    """Alternating path grids (the pipeline's and the reactive one-point grid), a
+    read-only grid (kept by identity), a new grid and a writable grid changed in place:
+    each call answers as a fresh ``assess_path`` on that grid."""
     params = GpwsParams(escape_interval_s=0.0)  # no carried escape: calls independent
     terrain = NedTerrain(FlatTerrain(0.0), (46.0, 7.0, 1000.0))
     gp = GroundProximity(params)
@@ -240,9 +241,13 @@ def test_monitor_with_its_kept_time_grids_equals_fresh_assessments():
                                np.zeros(1), pos[None, :], 0.0, terrain,
                                mode2_inside_for_s=0.0)
         else:
+            if k == 1:
+                t.setflags(write=False)
             if k == 7:
                 t = t.copy()
-                t[-1] += 0.1  # the same array object is not assumed unchanged
+                t[-1] += 0.1
+            if k == 10:
+                t *= 0.5  # the same writable array object is not assumed unchanged
             path = straight_line_path(pos, vel, t)
             r = gp.assess(k * 50_000, pos, vel, np.zeros(3), euler, t, path, 1.0, terrain)
             want = assess_path(params, k * 50_000, pos, vel, np.zeros(3), euler, t, path, 1.0,

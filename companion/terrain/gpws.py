@@ -561,6 +561,8 @@ class GroundProximity:
         self._escape_us = round(params.escape_interval_s * 1e6)
         self._esc: tuple[int, float | None, str | None] | None = None
         self._grids: dict[bytes, _PathGrid] = {}
+        self._fixed_t: np.ndarray | None = None
+        self._fixed_grid: _PathGrid | None = None
 
     def reset(self) -> None:
         self._latch.reset()
@@ -593,7 +595,11 @@ class GroundProximity:
 
     def _grid(self, path_t_s: np.ndarray) -> _PathGrid:
         """The prepared time grid of ``path_t_s``, kept across calls by its content (the
-        pipeline alternates between its path grid and the one-point reactive grid)."""
+        pipeline alternates between its path grid and the one-point reactive grid), and
+        by identity for a read-only array that owns its data (the pipeline's path grid:
+        its content cannot change, so it need not be read)."""
+        if path_t_s is self._fixed_t:
+            return self._fixed_grid
         t = np.asarray(path_t_s, dtype=np.float64).reshape(-1)
         key = t.tobytes()
         grid = self._grids.get(key)
@@ -601,6 +607,8 @@ class GroundProximity:
             if len(self._grids) >= 8:
                 self._grids.clear()
             grid = self._grids[key] = _PathGrid(t, self.params.buffer_growth_mps2)
+        if _immutable_float_array(path_t_s):
+            self._fixed_t, self._fixed_grid = path_t_s, grid
         return grid
 
     def assess(self, t_us: int, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
@@ -633,6 +641,12 @@ class GroundProximity:
         present clearance only, through the same timer and hysteresis."""
         pos = np.asarray(pos_ned_m, dtype=np.float64).reshape(1, 3)
         return self.assess(t_us, pos[0], vel_ned_mps, _ZERO3, _ZERO3, _T0, pos, 0.0, terrain)
+
+
+def _immutable_float_array(x) -> bool:
+    """A float64 ndarray that owns its data and is read-only: its content cannot change."""
+    return type(x) is np.ndarray and x.base is None and not x.flags.writeable \
+        and x.dtype == np.float64
 
 
 def _replace_alert(r: GpwsResult, level: Alert) -> GpwsResult:
