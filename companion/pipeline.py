@@ -344,7 +344,7 @@ class Pipeline:
         self._fade_near = self._series_fade[:nh, 0].tolist()
         if self._path_t is not None:  # the GPWS grid's fade and powers h, h^2, h^3
             self._far_fade = self._series_fade[nh:, 0].copy()
-            self._path_powers = self._path_t ** np.arange(1, 4)[:, None]
+            self._path_t_powers = self._path_t ** np.arange(1, 4)[:, None]
         self._h_list = h.tolist()
         self._h_col = h[:, None]
         self._half_h2 = 0.5 * self._h_col * self._h_col
@@ -845,7 +845,7 @@ class Pipeline:
                 scale += speed
                 path *= scale[:, None]
                 path += series_ned_on_grid(k1, k2, dk1, arc, (fs.t, fs.n, fs.b),
-                                           self._path_powers, w_ser)
+                                           self._path_t_powers, w_ser)
             else:
                 path = rest.path_ned_m.copy()
                 steady = kw

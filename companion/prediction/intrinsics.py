@@ -253,7 +253,7 @@ class HorizonGrid:
         tau = self.tau_s = np.concatenate(parts)
         self.index = np.searchsorted(tau, h)
         self.horizons_s = h.copy()
-        sixth = np.diff(tau[::2]) / 6.0  # per panel
+        sixth = self._sixth_s = np.diff(tau[::2]) / 6.0  # per panel
         cum = np.zeros((sixth.size + 1, tau.size))  # integral weights up to each panel end
         for p, w6 in enumerate(sixth):
             cum[p + 1] = cum[p]
@@ -268,6 +268,24 @@ class HorizonGrid:
         self._ang = np.empty((4, g))
         self._cs = np.empty((2, 4, g))
         self._tan = np.empty((3, 2, g))
+
+    @property
+    def panel_count(self) -> int:
+        return self._sixth_s.size
+
+    def panel_end_integrals(self, f: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The integrals from 0 to each panel end of the rows of ``f`` (r, G) sampled on
+        the grid, into ``out`` (r, panel_count + 1; column 0 is tau = 0): Simpson's rule
+        panel by panel, then one cumulative sum. The same integrals as ``weights`` at the
+        panel ends (horizon j is panel end ``index[j] // 2``), in O(G) rather than the
+        O(H G) of a product with them, for many horizons."""
+        out[:, 0] = 0.0
+        body = out[:, 1:]
+        np.multiply(f[:, 1::2], 4.0, out=body)
+        body += f[:, 0:-1:2]
+        body += f[:, 2::2]
+        body *= self._sixth_s
+        return np.add.accumulate(out, axis=1, out=out)
 
     def trend_factor(self, trend_s: float, a: int = 0, b: int | None = None) -> np.ndarray:
         """Grid columns [a, b) of the integral over [0, tau] of T_r (1 - e^(-t/T_r)) dt,
@@ -664,12 +682,9 @@ class SplitTurns:
         self._integrate[grid.index[:n], n + np.arange(n)] = 1.0
         self._near_rows = {k: _NearRows(k, n) for k in (1, 2)}
         self._tan = np.empty((3, g))  # far(): the blended tangents on the whole grid
-        # Simpson panel sums of those: sixth of each panel's width, and each far horizon's
-        # panel end (column 0 of the cumulative sum is tau = 0)
-        self._sixth = np.diff(grid.tau_s[::2]) / 6.0
-        self._panels = np.zeros((3, self._sixth.size + 1))
+        self._panels = np.empty((3, grid.panel_count + 1))  # and their integrals
         self._far_index = grid.index[n:].copy()
-        self._far_panel = self._far_index // 2
+        self._far_panel = self._far_index // 2  # each far horizon's panel end
 
     def near(self, vel_ned_mps, turns, weights) -> np.ndarray:
         """Rows [0, n_near) of ``settling_path``: (2, n_near, 3), [0] displacements
@@ -706,13 +721,7 @@ class SplitTurns:
             wk = self._near_rows[2].wk  # near()'s weights
             np.matmul(wk, near_tan, out=tan[:, :cut])
             np.matmul(wk, far_tan, out=tan[:, cut:])
-        panels = self._panels
-        body = panels[:, 1:]
-        np.multiply(tan[:, 1::2], 4.0, out=body)
-        body += tan[:, 0:-1:2]
-        body += tan[:, 2::2]
-        body *= self._sixth
-        np.add.accumulate(panels, axis=1, out=panels)
+        panels = self.grid.panel_end_integrals(tan, self._panels)
         out = np.empty((2 if tangents else 1, self._far_index.size, 3))
         out[0] = panels.T[self._far_panel]
         if tangents:

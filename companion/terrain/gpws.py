@@ -561,7 +561,7 @@ class GroundProximity:
         self._escape_us = round(params.escape_interval_s * 1e6)
         self._esc: tuple[int, float | None, str | None] | None = None
         self._grids: dict[bytes, _PathGrid] = {}
-        self._fixed_t: np.ndarray | None = None
+        self._fixed_t_s: np.ndarray | None = None
         self._fixed_grid: _PathGrid | None = None
 
     def reset(self) -> None:
@@ -598,7 +598,7 @@ class GroundProximity:
         pipeline alternates between its path grid and the one-point reactive grid), and
         by identity for a read-only array that owns its data (the pipeline's path grid:
         its content cannot change, so it need not be read)."""
-        if path_t_s is self._fixed_t:
+        if path_t_s is self._fixed_t_s:
             return self._fixed_grid
         t = np.asarray(path_t_s, dtype=np.float64).reshape(-1)
         key = t.tobytes()
@@ -608,7 +608,7 @@ class GroundProximity:
                 self._grids.clear()
             grid = self._grids[key] = _PathGrid(t, self.params.buffer_growth_mps2)
         if _immutable_float_array(path_t_s):
-            self._fixed_t, self._fixed_grid = path_t_s, grid
+            self._fixed_t_s, self._fixed_grid = path_t_s, grid
         return grid
 
     def assess(self, t_us: int, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
